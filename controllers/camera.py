@@ -1,0 +1,123 @@
+"""Camera conventions and the pinhole model: the one place that defines them.
+
+Frames (used everywhere in the project):
+
+* **optical frame** (a.k.a. camera frame, ``cam``): x right, y down, z forward (the vision
+  convention). Image points, depths Z and the IBVS camera twist (v, ω) are expressed here.
+* **MuJoCo camera frame** (``mjcam``): x right, y up, looking along −z (the OpenGL
+  convention). Rotation from optical to MuJoCo camera frame: ``R_MJCAM_CAM = diag(1, −1, −1)``,
+  so ``R_world_cam = R_world_mjcam @ R_MJCAM_CAM``.
+
+Pinhole model, eq. (2) of the paper: p = K m with m = (x, y, 1) the normalized coordinates
+and p = (u, v, 1) pixels. For a MuJoCo camera of vertical field of view ``fovy`` and an image
+of W×H pixels: f = ½H / tan(½fovy), fx = fy = f, cx = (W − 1)/2, cy = (H − 1)/2 (pixel
+centres at integer coordinates, hence the −1: W/2 would be a half-pixel error).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
+
+#: Rotation of the optical frame (x right, y down, z forward) in the MuJoCo camera frame
+#: (x right, y up, looking along −z). It is its own inverse.
+R_MJCAM_CAM = np.diag([1.0, -1.0, -1.0])
+R_MJCAM_CAM.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]] (eq. 2), in pixels."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    skew: float = 0.0
+
+    def __post_init__(self) -> None:
+        vals = (self.fx, self.fy, self.cx, self.cy, self.skew)
+        if not all(math.isfinite(v) for v in vals):
+            raise NonFiniteError(f"intrinsics must be finite, got {vals}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise InvalidInputError(f"focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
+
+    @classmethod
+    def from_fovy(cls, fovy_deg: float, width: int, height: int) -> Intrinsics:
+        """K of a MuJoCo camera: f = ½H/tan(½fovy), cx = (W−1)/2, cy = (H−1)/2."""
+        if not (0.0 < fovy_deg < 180.0):
+            raise InvalidInputError(f"fovy must be in (0, 180) degrees, got {fovy_deg}")
+        if width <= 0 or height <= 0:
+            raise InvalidInputError(f"image size must be positive, got {width}x{height}")
+        f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2.0)
+        return cls(fx=f, fy=f, cx=(width - 1) / 2.0, cy=(height - 1) / 2.0)
+
+    @classmethod
+    def from_matrix(cls, K: np.ndarray) -> Intrinsics:
+        K = np.asarray(K, dtype=float)
+        if K.shape != (3, 3):
+            raise ShapeMismatchError(f"K must be 3x3, got shape {K.shape}")
+        if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
+            raise InvalidInputError(f"K must be upper triangular with K[2] = (0, 0, 1), got {K}")
+        return cls(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], skew=K[0, 1])
+
+    @property
+    def K(self) -> np.ndarray:
+        """The 3×3 matrix K."""
+        return np.array(
+            [[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]
+        )
+
+    def scaled(
+        self, fx: float = 1.0, fy: float = 1.0, cx: float = 1.0, cy: float = 1.0
+    ) -> Intrinsics:
+        """An estimate K̂ with each parameter multiplied by a factor (e.g. 1.1 for +10 %)."""
+        return Intrinsics(
+            fx=self.fx * fx, fy=self.fy * fy, cx=self.cx * cx, cy=self.cy * cy, skew=self.skew
+        )
+
+
+def _as_points(points: np.ndarray, name: str) -> np.ndarray:
+    p = np.asarray(points, dtype=float)
+    if p.ndim < 1 or p.shape[-1] != 2:
+        raise ShapeMismatchError(f"{name} must have shape (..., 2), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    return p
+
+
+def pixels_to_normalized(pixels: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """m = K⁻¹ p (eq. 2): pixel points (..., 2) → normalized coordinates (..., 2)."""
+    p = _as_points(pixels, "pixels")
+    K = np.asarray(K, dtype=float)
+    fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
+    y = (p[..., 1] - cy) / fy
+    x = (p[..., 0] - cx - s * y) / fx
+    return np.stack([x, y], axis=-1)
+
+
+def normalized_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """p = K m (eq. 2): normalized coordinates (..., 2) → pixels (..., 2)."""
+    m = _as_points(points, "normalized points")
+    K = np.asarray(K, dtype=float)
+    u = K[0, 0] * m[..., 0] + K[0, 1] * m[..., 1] + K[0, 2]
+    v = K[1, 1] * m[..., 1] + K[1, 2]
+    return np.stack([u, v], axis=-1)
+
+
+def project(points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (1): 3-D points (..., 3) in the optical frame → (normalized (..., 2), depths Z (...)).
+
+    Points with Z ≤ 0 give non-finite or meaningless coordinates; the caller checks Z.
+    """
+    X = np.asarray(points_cam, dtype=float)
+    if X.shape[-1] != 3:
+        raise ShapeMismatchError(f"points must have shape (..., 3), got {X.shape}")
+    Z = X[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = X[..., :2] / Z[..., None]
+    return m, Z

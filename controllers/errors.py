@@ -1,0 +1,53 @@
+"""The project's exception hierarchy (one for the whole project).
+
+Bad *input* raises one of these with a specific message. A *run* that goes wrong
+(features lost, divergence, joint limits) does not raise: it ends with a named outcome.
+
+    IBVSError
+    ├── InvalidInputError (also a ValueError)
+    │   ├── NonPositiveDepthError      Z ≤ 0 (true or assumed)
+    │   ├── TooFewPointsError          fewer than 3 points
+    │   ├── NonFiniteError             NaN / inf in an input
+    │   ├── ShapeMismatchError         arrays of mismatched lengths or shapes
+    │   └── DegenerateLayoutError      rank-deficient L̂ (collinear / coincident points)
+    ├── ConfigurationError (also a ValueError)   unknown scenario option, bad parameter
+    └── RenderingUnavailableError      no headless OpenGL platform
+"""
+
+from __future__ import annotations
+
+
+class IBVSError(Exception):
+    """Base class of every exception this project raises on purpose."""
+
+
+class InvalidInputError(IBVSError, ValueError):
+    """An argument is outside the domain of the function."""
+
+
+class NonPositiveDepthError(InvalidInputError):
+    """A depth Z (true or assumed) is ≤ 0: the point is not in front of the camera."""
+
+
+class TooFewPointsError(InvalidInputError):
+    """Fewer than 3 image points: L (2n×6) cannot have rank 6."""
+
+
+class NonFiniteError(InvalidInputError):
+    """An input holds NaN or inf."""
+
+
+class ShapeMismatchError(InvalidInputError):
+    """Arrays that must agree in length or shape do not."""
+
+
+class DegenerateLayoutError(InvalidInputError):
+    """The (estimated) interaction matrix is rank deficient (collinear or coincident points)."""
+
+
+class ConfigurationError(IBVSError, ValueError):
+    """An unknown option or an out-of-range parameter of a scenario, runner or model."""
+
+
+class RenderingUnavailableError(IBVSError, RuntimeError):
+    """No headless OpenGL platform could be initialised."""
