@@ -68,9 +68,7 @@ class Intrinsics:
     @property
     def K(self) -> np.ndarray:
         """The 3×3 matrix K."""
-        return np.array(
-            [[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]
-        )
+        return np.array([[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     def scaled(
         self, fx: float = 1.0, fy: float = 1.0, cx: float = 1.0, cy: float = 1.0

@@ -1,0 +1,199 @@
+"""Assumed depth distributions ẑ (the paper's "estimated depth distribution").
+
+Each distribution is a small frozen dataclass with one method,
+``assumed_depths(s, z) -> ẑ``: given the normalized image points s (n×2, optical frame) and
+the true depths z (n,) it returns the assumed depths ẑ (n,). Distributions that do not use
+the true depths (constant, planar, explicit) ignore ``z``; the others model an estimate
+derived from them (a mean, a scale error, a bounded per-point error). The same objects
+serve the controller at run time (ẑ(t) for the CURRENT interaction matrix) and the analysis
+at s = s* (ẑ* for Q = −L̂⁺L).
+
+γ_i = Ẑ_i / Z_i is the ratio of estimated and true depth (section III-A).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
+from controllers.interaction import as_depths, as_points
+
+
+@runtime_checkable
+class DepthDistribution(Protocol):
+    """Anything that maps (s, z) to assumed depths ẑ."""
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray: ...
+
+    def describe(self) -> str: ...
+
+
+def _checked(s: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    s = as_points(s)
+    return s, as_depths(z, s.shape[-2])
+
+
+@dataclass(frozen=True)
+class ExactDepth:
+    """ẑ = z: the true depths (γ_i = 1, Q = −I)."""
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return _checked(s, z)[1].copy()
+
+    def describe(self) -> str:
+        return "exact depths"
+
+
+@dataclass(frozen=True)
+class ConstantDepth:
+    """ẑ_i = value for every point (e.g. the paper's uniform 0.88 m and 0.91 m guesses)."""
+
+    value: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.value) and self.value > 0):
+            raise NonPositiveDepthError(f"constant depth must be finite and > 0, got {self.value}")
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        s = as_points(s)
+        return np.full(s.shape[:-1], self.value)
+
+    def describe(self) -> str:
+        return f"constant {self.value:.4g} m"
+
+
+@dataclass(frozen=True)
+class MeanDepth:
+    """ẑ_i = mean(z): every point at the mean of the true depths."""
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        s, z = _checked(s, z)
+        return np.broadcast_to(z.mean(axis=-1, keepdims=True), z.shape).copy()
+
+    def describe(self) -> str:
+        return "mean of the true depths"
+
+
+@dataclass(frozen=True)
+class ScaledDepth:
+    """ẑ = c·z with c > 0: the depth distribution known up to a scalar factor (sec. III-A.2)."""
+
+    scale: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise InvalidInputError(f"depth scale must be finite and > 0, got {self.scale}")
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return self.scale * _checked(s, z)[1]
+
+    def describe(self) -> str:
+        return f"{self.scale:.4g} × true depths"
+
+
+def plane_normal(theta: np.ndarray | float, phi: np.ndarray | float) -> np.ndarray:
+    """n(θ, φ) = (cos θ sin φ, sin θ sin φ, cos φ) (section IV-A), shape (..., 3)."""
+    theta, phi = np.asarray(theta, dtype=float), np.asarray(phi, dtype=float)
+    return np.stack(
+        [np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi) + 0 * theta],
+        axis=-1,
+    )
+
+
+def planar_depths(s: np.ndarray, normal: np.ndarray, distance: float) -> np.ndarray:
+    """Z_i = d / nᵀm_i with m_i = (x_i, y_i, 1) (section IV-A), batched over normals (..., 3).
+
+    Returns the raw values, possibly ≤ 0 (a plane that would put a point behind the camera);
+    callers decide (the maps mark such normals "discarded").
+    """
+    s = np.asarray(s, dtype=float)
+    m = np.concatenate([s, np.ones((*s.shape[:-1], 1))], axis=-1)  # (n, 3)
+    normal = np.asarray(normal, dtype=float)
+    with np.errstate(divide="ignore"):
+        return distance / (normal @ m.T)
+
+
+@dataclass(frozen=True)
+class PlanarDepth:
+    """Ẑ_i = d̂ / n̂ᵀm_i with n̂ = n(θ̂, φ̂) (section IV-A). Only n̂ matters for stability."""
+
+    theta: float
+    phi: float
+    distance: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.distance) and self.distance > 0):
+            raise InvalidInputError(f"plane distance d̂ must be finite and > 0, got {self.distance}")
+
+    @property
+    def normal(self) -> np.ndarray:
+        return plane_normal(self.theta, self.phi)
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        s = as_points(s)
+        zh = planar_depths(s, self.normal, self.distance)
+        if np.any(~(zh > 0)):
+            raise NonPositiveDepthError(
+                f"estimated plane n̂ = {np.round(self.normal, 4).tolist()} puts points behind the "
+                f"camera (Ẑ = {np.round(zh, 4).tolist()})"
+            )
+        return zh
+
+    def describe(self) -> str:
+        return (
+            f"plane n̂(θ̂={math.degrees(self.theta):.1f}°, φ̂={math.degrees(self.phi):.1f}°), "
+            f"d̂={self.distance:.3g} m"
+        )
+
+
+@dataclass(frozen=True)
+class PerturbedDepth:
+    """ẑ_i = (1 + ε_i) z_i with fixed per-point errors |ε_i| ≤ bound (drawn once, seeded)."""
+
+    errors: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if any(not math.isfinite(e) or e <= -1.0 for e in self.errors):
+            raise InvalidInputError(f"per-point errors must be finite and > −1, got {self.errors}")
+
+    @classmethod
+    def draw(cls, n: int, bound: float, seed: int) -> PerturbedDepth:
+        """ε_i uniform in [−bound, bound], from ``np.random.default_rng(seed)``."""
+        if not (0.0 <= bound < 1.0):
+            raise InvalidInputError(f"perturbation bound must be in [0, 1), got {bound}")
+        rng = np.random.default_rng(seed)
+        return cls(tuple(float(e) for e in rng.uniform(-bound, bound, size=n)))
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        s, z = _checked(s, z)
+        if z.shape[-1] != len(self.errors):
+            raise ShapeMismatchError(
+                f"{len(self.errors)} per-point errors for {z.shape[-1]} points"
+            )
+        return z * (1.0 + np.asarray(self.errors))
+
+    def describe(self) -> str:
+        return f"per-point errors up to {max(abs(e) for e in self.errors):.3g}"
+
+
+@dataclass(frozen=True)
+class ExplicitDepth:
+    """ẑ given point by point (n,)."""
+
+    values: tuple[float, ...] = field()
+
+    def __post_init__(self) -> None:
+        as_depths(np.asarray(self.values), len(self.values), "explicit depths")
+
+    def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        s = as_points(s)
+        if s.shape[-2] != len(self.values):
+            raise ShapeMismatchError(f"{len(self.values)} explicit depths for {s.shape[-2]} points")
+        return np.array(self.values, dtype=float)
+
+    def describe(self) -> str:
+        return "explicit " + ", ".join(f"{v:.3g}" for v in self.values) + " m"

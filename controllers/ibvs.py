@@ -1,0 +1,176 @@
+"""The IBVS control law (section II-B): e = L̂⁺(s − s*) (task function), v = −λe (eq. 6).
+
+The camera twist v = (ν, ω) is expressed in the camera optical frame (x right, y down,
+z forward): ν in m/s, ω in rad/s, for normalized image coordinates s.
+
+Choice of L̂ (ViSP's vocabulary):
+  DESIRED  L̂ = L(ẑ*, s*), constant, computed once (the paper's analysis point);
+  CURRENT  L̂ = L(ẑ(t), s(t));
+  MEAN     L̂ = ½(L(ẑ*, s*) + L(ẑ(t), s(t))).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
+from controllers.interaction import as_depths, as_points, interaction_matrix, pseudo_inverse
+
+
+class InteractionChoice(enum.Enum):
+    DESIRED = "desired"
+    CURRENT = "current"
+    MEAN = "mean"
+
+    @classmethod
+    def parse(cls, value: str | InteractionChoice) -> InteractionChoice:
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            raise ConfigurationError(
+                f"unknown interaction matrix {value!r}; choose one of "
+                + ", ".join(c.value for c in cls)
+            ) from None
+
+
+@dataclass(frozen=True)
+class ConstantGain:
+    """λ constant (> 0)."""
+
+    lam: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lam) and self.lam > 0):
+            raise InvalidInputError(f"gain λ must be finite and > 0, got {self.lam}")
+
+    def __call__(self, e_norm: float) -> float:
+        return self.lam
+
+
+@dataclass(frozen=True)
+class AdaptiveGain:
+    """ViSP's adaptive gain: λ(x) = (λ0 − λ∞) exp(−λ'0 x / (λ0 − λ∞)) + λ∞, x = ‖e‖.
+
+    λ0 is the gain at x = 0, λ∞ the gain as x → ∞, ``slope`` = λ'0 the slope at x = 0.
+    """
+
+    lambda_0: float
+    lambda_inf: float
+    slope: float
+
+    def __post_init__(self) -> None:
+        vals = (self.lambda_0, self.lambda_inf, self.slope)
+        if not all(math.isfinite(v) for v in vals) or self.lambda_inf <= 0 or self.slope < 0:
+            raise InvalidInputError(f"adaptive gain needs λ∞ > 0, λ'0 ≥ 0, finite; got {vals}")
+        if self.lambda_0 < self.lambda_inf:
+            raise InvalidInputError(f"adaptive gain needs λ0 ≥ λ∞, got {vals}")
+
+    def __call__(self, e_norm: float) -> float:
+        span = self.lambda_0 - self.lambda_inf
+        if span == 0.0:
+            return self.lambda_0
+        return span * math.exp(-self.slope * e_norm / span) + self.lambda_inf
+
+
+Gain = ConstantGain | AdaptiveGain
+
+
+@dataclass(frozen=True)
+class TwistLimit:
+    """Saturation that keeps the direction: v is scaled by one factor k ≤ 1 so that
+    ‖ν‖ ≤ max_linear (m/s) and ‖ω‖ ≤ max_angular (rad/s)."""
+
+    max_linear: float = math.inf
+    max_angular: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not (self.max_linear > 0 and self.max_angular > 0):
+            raise InvalidInputError(
+                f"twist limits must be > 0, got {self.max_linear}, {self.max_angular}"
+            )
+
+    def apply(self, v: np.ndarray) -> tuple[np.ndarray, float]:
+        nl, na = float(np.linalg.norm(v[:3])), float(np.linalg.norm(v[3:]))
+        k = min(
+            1.0, self.max_linear / nl if nl > 0 else 1.0, self.max_angular / na if na > 0 else 1.0
+        )
+        return v * k, k
+
+
+@dataclass(frozen=True)
+class IBVSCommand:
+    """One evaluation of the law: v (6,) camera twist (optical frame), e (6,) task function,
+    error s − s* (2n,), λ used, and the saturation factor (1: not saturated)."""
+
+    v: np.ndarray
+    e: np.ndarray
+    error: np.ndarray
+    lam: float
+    saturation: float
+
+    @property
+    def saturated(self) -> bool:
+        return self.saturation < 1.0
+
+
+@dataclass(frozen=True)
+class IBVSLaw:
+    """v = −λ L̂⁺(s − s*) (eq. 6) for desired points s* (n×2 normalized) and assumed desired
+    depths ẑ* (n,). L̂⁺ of the DESIRED choice is computed once, at construction."""
+
+    s_star: np.ndarray
+    z_hat_star: np.ndarray
+    choice: InteractionChoice = InteractionChoice.DESIRED
+    gain: Gain = field(default_factory=lambda: ConstantGain(0.5))
+    limit: TwistLimit = field(default_factory=TwistLimit)
+    L_star: np.ndarray = field(init=False, repr=False)
+    L_star_pinv: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        s_star = np.array(as_points(self.s_star, "s_star"))
+        z_hat_star = np.array(as_depths(self.z_hat_star, s_star.shape[0], "z_hat_star"))
+        if s_star.ndim != 2:
+            raise ShapeMismatchError(f"s_star must be (n, 2), got {s_star.shape}")
+        object.__setattr__(self, "choice", InteractionChoice.parse(self.choice))
+        L_star = interaction_matrix(s_star, z_hat_star)
+        pinv = pseudo_inverse(L_star)
+        for name, a in (
+            ("s_star", s_star),
+            ("z_hat_star", z_hat_star),
+            ("L_star", L_star),
+            ("L_star_pinv", pinv),
+        ):
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @property
+    def n_points(self) -> int:
+        return self.s_star.shape[0]
+
+    def interaction_pinv(self, s: np.ndarray, z_hat: np.ndarray | None) -> np.ndarray:
+        """L̂⁺ for the current points s and assumed current depths ẑ (unused for DESIRED)."""
+        if self.choice is InteractionChoice.DESIRED:
+            return self.L_star_pinv
+        if z_hat is None:
+            raise InvalidInputError(f"the {self.choice.value} interaction matrix needs ẑ(t)")
+        L_cur = interaction_matrix(s, as_depths(z_hat, self.n_points, "z_hat"))
+        if self.choice is InteractionChoice.CURRENT:
+            return pseudo_inverse(L_cur)
+        return pseudo_inverse(0.5 * (self.L_star + L_cur))
+
+    def compute(self, s: np.ndarray, z_hat: np.ndarray | None = None) -> IBVSCommand:
+        """The twist for current normalized points s (n×2) and assumed depths ẑ(t) (n,)."""
+        s = as_points(s, "s")
+        if s.shape != self.s_star.shape:
+            raise ShapeMismatchError(f"s has shape {s.shape}, s* has {self.s_star.shape}")
+        error = (s - self.s_star).reshape(-1)
+        e = self.interaction_pinv(s, z_hat) @ error
+        lam = float(self.gain(float(np.linalg.norm(e))))
+        v, k = self.limit.apply(-lam * e)
+        return IBVSCommand(v=v, e=e, error=error, lam=lam, saturation=k)

@@ -1,0 +1,125 @@
+"""The interaction matrix of image points (section II-B of the paper).
+
+Notation (paper's symbols): n points, normalized image coordinates s_i = (x_i, y_i), depths
+Z_i in the camera optical frame (x right, y down, z forward), camera twist v = (ν, ω) in
+the same frame. Everything is vectorized over points and over any leading batch axes:
+``s`` has shape (..., n, 2), ``z`` shape (..., n), ``L`` shape (..., 2n, 6).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.errors import (
+    NonFiniteError,
+    NonPositiveDepthError,
+    ShapeMismatchError,
+    TooFewPointsError,
+)
+
+MIN_POINTS = 3
+
+
+def as_points(s: np.ndarray, name: str = "s", min_points: int = MIN_POINTS) -> np.ndarray:
+    """Validate image points of shape (..., n, 2): finite, n ≥ ``min_points``."""
+    arr = np.asarray(s, dtype=float)
+    if arr.ndim < 2 or arr.shape[-1] != 2:
+        raise ShapeMismatchError(f"{name} must have shape (n, 2) (or (..., n, 2)), got {arr.shape}")
+    if arr.shape[-2] < min_points:
+        raise TooFewPointsError(
+            f"{name} has {arr.shape[-2]} points; at least "
+            f"{min_points} are needed for L to have rank 6"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    return arr
+
+
+def as_depths(z: np.ndarray, n: int, name: str = "z") -> np.ndarray:
+    """Validate depths of shape (..., n): finite and > 0."""
+    arr = np.asarray(z, dtype=float)
+    if arr.ndim < 1 or arr.shape[-1] != n:
+        raise ShapeMismatchError(
+            f"{name} must have {n} depths (one per point), got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    if np.any(arr <= 0.0):
+        bad = np.argwhere(arr <= 0.0)[:3].tolist()
+        raise NonPositiveDepthError(
+            f"{name} must be > 0 (points in front of the camera); Z ≤ 0 at index {bad}"
+        )
+    return arr
+
+
+def C_matrix(s: np.ndarray) -> np.ndarray:
+    """C(s) (2n×3), the depth-free part of A: rows [−1, 0, x_i] and [0, −1, y_i] (A = D(z)C(s))."""
+    s = np.asarray(s, dtype=float)
+    n = s.shape[-2]
+    C = np.zeros((*s.shape[:-2], n, 2, 3))
+    C[..., 0, 0] = -1.0
+    C[..., 1, 1] = -1.0
+    C[..., 0, 2] = s[..., 0]
+    C[..., 1, 2] = s[..., 1]
+    return C.reshape(*s.shape[:-2], 2 * n, 3)
+
+
+def D_matrix(z: np.ndarray) -> np.ndarray:
+    """D(z) = diag(1/Z_1, 1/Z_1, …, 1/Z_n, 1/Z_n) (2n×2n)."""
+    z = np.asarray(z, dtype=float)
+    d = np.repeat(1.0 / z, 2, axis=-1)
+    return d[..., :, None] * np.eye(d.shape[-1])
+
+
+def A_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """A(z, s) = D(z) C(s) (2n×3), eq. (3): the translational columns of L."""
+    z = np.asarray(z, dtype=float)
+    return np.repeat(1.0 / z, 2, axis=-1)[..., :, None] * C_matrix(s)
+
+
+def B_matrix(s: np.ndarray) -> np.ndarray:
+    """B(s) (2n×3), eq. (4): rows [x y, −(1+x²), y] and [1+y², −x y, −x]."""
+    s = np.asarray(s, dtype=float)
+    x, y = s[..., 0], s[..., 1]
+    n = s.shape[-2]
+    B = np.empty((*s.shape[:-2], n, 2, 3))
+    B[..., 0, 0] = x * y
+    B[..., 0, 1] = -(1.0 + x * x)
+    B[..., 0, 2] = y
+    B[..., 1, 0] = 1.0 + y * y
+    B[..., 1, 1] = -x * y
+    B[..., 1, 2] = -x
+    return B.reshape(*s.shape[:-2], 2 * n, 3)
+
+
+def interaction_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """L(z, s) = [A(z, s)  B(s)] (2n×6), so that ṡ = L(z, s) v (section II-B).
+
+    ``s``: (..., n, 2) normalized coordinates; ``z``: (..., n) depths (> 0); batch axes of
+    the two broadcast. Rows are ordered (x_1, y_1, x_2, y_2, …); v = (ν, ω) in the optical frame.
+    """
+    s = as_points(s)
+    z = as_depths(z, s.shape[-2])
+    A = A_matrix(s, z)
+    B = B_matrix(s)
+    A, B = np.broadcast_arrays(A, B)
+    return np.concatenate([A, B], axis=-1)
+
+
+def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+    """Moore–Penrose pseudo-inverse L⁺ (6×2n) of a full-rank L (2n×6), batched.
+
+    Raises DegenerateLayoutError when L is rank deficient (σ_min/σ_max < ``rcond``): three
+    collinear points, or all points at one image location, give such an L.
+    """
+    from controllers.errors import DegenerateLayoutError
+
+    L = np.asarray(L, dtype=float)
+    U, sv, Vt = np.linalg.svd(L, full_matrices=False)
+    ratio = sv[..., -1] / sv[..., 0]
+    if np.any(~(ratio > rcond)):
+        raise DegenerateLayoutError(
+            "the interaction matrix is rank deficient (σ_min/σ_max = "
+            f"{float(np.min(ratio)):.2e}): points are collinear, coincident or too few distinct"
+        )
+    return np.swapaxes(Vt, -1, -2) @ (np.swapaxes(U, -1, -2) / sv[..., :, None])

@@ -1,0 +1,82 @@
+"""Rigid-motion helpers (pure numpy): SE(3) exponential, SO(3) logarithm (θu), pose errors.
+
+Twists ξ = (ν, ω) are expressed in the moving (body) frame: a pose T_w_c moved by the body
+twist ξ for a time t becomes T_w_c · exp(t ξ^).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.errors import ShapeMismatchError
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """[w]× (3×3) so that [w]× x = w × x."""
+    x, y, z = np.asarray(w, dtype=float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def se3_exp(xi: np.ndarray) -> np.ndarray:
+    """exp(ξ^) (4×4) of a twist ξ = (ν, ω) (closed form, exact for any |ω|)."""
+    xi = np.asarray(xi, dtype=float)
+    if xi.shape != (6,):
+        raise ShapeMismatchError(f"a twist has shape (6,), got {xi.shape}")
+    v, w = xi[:3], xi[3:]
+    th = float(np.linalg.norm(w))
+    W = skew(w)
+    W2 = W @ W
+    if th < 1e-8:
+        a, b, c = 1.0 - th**2 / 6.0, 0.5 - th**2 / 24.0, 1.0 / 6.0 - th**2 / 120.0
+    else:
+        a = np.sin(th) / th
+        b = (1.0 - np.cos(th)) / th**2
+        c = (th - np.sin(th)) / th**3
+    T = np.eye(4)
+    T[:3, :3] = np.eye(3) + a * W + b * W2
+    T[:3, 3] = (np.eye(3) + b * W + c * W2) @ v
+    return T
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """θu (3,) with R = exp([θu]×), θ ∈ [0, π] (robust near 0 and π)."""
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3):
+        raise ShapeMismatchError(f"a rotation is 3×3, got {R.shape}")
+    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    th = float(np.arccos(cos))
+    axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    if th < 1e-6:
+        return axis_sin
+    if np.pi - th > 1e-4:
+        return th * axis_sin / np.sin(th)
+    # near π: u from the diagonal of (R + I)/2 = u uᵀ
+    B = (R + np.eye(3)) / 2.0
+    k = int(np.argmax(np.diag(B)))
+    u = B[:, k] / np.sqrt(B[k, k])
+    if np.dot(u, axis_sin) < 0:
+        u = -u
+    return th * u / np.linalg.norm(u)
+
+
+def pose_error(T_w_a: np.ndarray, T_w_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, θu) of T_a_b = T_w_a⁻¹ T_w_b: the pose of b in a (translation in m, θu in rad)."""
+    T_w_a, T_w_b = np.asarray(T_w_a, float), np.asarray(T_w_b, float)
+    R = T_w_a[:3, :3].T @ T_w_b[:3, :3]
+    t = T_w_a[:3, :3].T @ (T_w_b[:3, 3] - T_w_a[:3, 3])
+    return t, so3_log(R)
+
+
+def transform_points(T_a_b: np.ndarray, X_b: np.ndarray) -> np.ndarray:
+    """Points (..., 3) expressed in b → expressed in a."""
+    T = np.asarray(T_a_b, float)
+    return np.asarray(X_b, float) @ T[:3, :3].T + T[:3, 3]
+
+
+def invert(T_a_b: np.ndarray) -> np.ndarray:
+    """T_b_a = T_a_b⁻¹ (4×4)."""
+    T = np.asarray(T_a_b, float)
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out

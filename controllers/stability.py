@@ -1,0 +1,295 @@
+"""Local stability of IBVS at s = s* under depth (and intrinsics) errors — section III.
+
+Closed loop (eqs. 7–8): ė = λ Q e with Q = −L̂⁺ L evaluated at s = s*. The servo is locally
+asymptotically stable iff every eigenvalue of Q has a negative real part. (In discrete time,
+e_{k+1} = (I + λT Q) e_k, the same holds for a small enough λT.)
+
+Conventions of every function here:
+
+* ``s_star``: the desired image points, (n, 2) **normalized** coordinates (x, y) in the optical
+  frame (x right, y down, z forward) — or **pixels** when ``K`` is given.
+* ``z``: the true depths Z_i* (n,) at the desired pose; ``z_hat``: the assumed depths Ẑ_i*.
+* ``K`` / ``K_hat``: true and estimated intrinsics (3×3). With ``K`` given, s_star are pixels
+  p_i; the true points are s = K⁻¹p, the controller sees ŝ = K̂⁻¹p and uses L̂ = L(ẑ, ŝ).
+  ``K_hat`` defaults to ``K`` (intrinsics known).
+
+Known intrinsics (III-A): with Γ = D(z)D⁻¹(ẑ) = diag(γ_i) (γ_i = Ẑ_i/Z_i), Â = A(ẑ, s) and
+Â^\\ the first three rows of L̂⁺, Q is block lower triangular with Q11 = −Â^\\ΓÂ and
+Q22 = −I, so eig(Q) = eig(Q11) ∪ {−1, −1, −1}. With ψ_i = γ_i/γ_j, F = Q11/γ_j.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.camera import pixels_to_normalized
+from controllers.errors import InvalidInputError, ShapeMismatchError
+from controllers.interaction import (
+    A_matrix,
+    as_depths,
+    as_points,
+    interaction_matrix,
+    pseudo_inverse,
+)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
+
+
+def _inputs(s_star, z, z_hat):
+    s = as_points(s_star, "s_star")
+    n = s.shape[-2]
+    return s, as_depths(z, n, "z"), as_depths(z_hat, n, "z_hat")
+
+
+def _with_intrinsics(s_star, K, K_hat):
+    """(true normalized s, estimated normalized ŝ, H) for optional K, K̂ (see module doc)."""
+    if K is None:
+        if K_hat is not None:
+            raise InvalidInputError("K_hat given without K: pass the true K as well")
+        s = as_points(s_star, "s_star")
+        return s, s, None
+    K = np.asarray(K, dtype=float)
+    K_hat = K if K_hat is None else np.asarray(K_hat, dtype=float)
+    if K.shape != (3, 3) or K_hat.shape != (3, 3):
+        raise ShapeMismatchError(f"K and K_hat must be 3×3, got {K.shape} and {K_hat.shape}")
+    p = as_points(s_star, "s_star (pixels)")
+    s = pixels_to_normalized(p, K)
+    s_hat = pixels_to_normalized(p, K_hat)
+    H = (np.linalg.inv(K_hat) @ K)[:2, :2]
+    return s, s_hat, H
+
+
+def closed_loop_matrix(s_star, z, z_hat, K=None, K_hat=None) -> np.ndarray:
+    """Q = −L̂⁺ L at s = s* (eq. 8), 6×6; with K̂ ≠ K, Q = −L̂(ẑ, ŝ)⁺ H L(z, s).
+
+    H is the block-diagonal (2n×2n) matrix of the 2×2 block of K̂⁻¹K (ŝ̇ = H ṡ). Batched over
+    leading axes of ``z_hat``. Raises DegenerateLayoutError if L̂ is rank deficient.
+    """
+    s, s_hat, H = _with_intrinsics(s_star, K, K_hat)
+    n = s.shape[-2]
+    z = as_depths(z, n, "z")
+    z_hat = as_depths(z_hat, n, "z_hat")
+    L = interaction_matrix(s, z)
+    L_hat = interaction_matrix(s_hat, z_hat)
+    if H is not None:
+        L = (L.reshape(*L.shape[:-2], n, 2, 6).swapaxes(-1, -2) @ H.T).swapaxes(-1, -2)
+        L = L.reshape(*L.shape[:-3], 2 * n, 6)
+    return -pseudo_inverse(L_hat) @ L
+
+
+def closed_loop_eigenvalues(s_star, z, z_hat, K=None, K_hat=None) -> np.ndarray:
+    """The six eigenvalues of Q = −L̂⁺L (eq. 8), sorted by decreasing real part.
+
+    ``s_star``: (n, 2) normalized coordinates, or pixels when ``K`` is given; ``z``, ``z_hat``:
+    (n,) true and assumed depths at the desired pose; ``K_hat``: estimated intrinsics
+    (defaults to ``K``). Stable iff all real parts are < 0.
+    """
+    eig = np.linalg.eigvals(closed_loop_matrix(s_star, z, z_hat, K, K_hat))
+    order = np.argsort(-eig.real, axis=-1, kind="stable")
+    return np.take_along_axis(eig, order, axis=-1)
+
+
+def q11_matrix(s_star, z, z_hat) -> np.ndarray:
+    """Q11 = −Â^\\ Γ Â (section III-A), 3×3, known intrinsics; batched over ``z_hat``'s axes.
+
+    Â = A(ẑ, s*) and Â^\\ = the first three rows of L̂⁺ = [A(ẑ, s*) B(s*)]⁺. Since ΓÂ = A(z, s*),
+    Q11 = −Â^\\ A(z, s*).
+    """
+    s, z, z_hat = _inputs(s_star, z, z_hat)
+    A_hat_pinv = pseudo_inverse(interaction_matrix(s, z_hat))[..., :3, :]
+    return -A_hat_pinv @ A_matrix(s, z)
+
+
+def routh_hurwitz_stable(F: np.ndarray) -> np.ndarray:
+    """Routh–Hurwitz test for 3×3 matrices (section III-A.1), batched over leading axes.
+
+    The characteristic polynomial λ³ − tr(F)λ² + ½(tr(F)² − tr(F²))λ − det(F) has all roots
+    in the open left half-plane iff
+        tr(F) < 0,  tr(F²) − tr(F)² < 0,  det(F) < 0,  tr(F)(tr(F)² − tr(F²)) − 2 det(F) < 0.
+    Returns a bool array (True: asymptotically stable). No eigen-decomposition.
+    """
+    F = np.asarray(F, dtype=float)
+    if F.shape[-2:] != (3, 3):
+        raise ShapeMismatchError(f"F must be 3×3 (or (..., 3, 3)), got {F.shape}")
+    tr = np.trace(F, axis1=-2, axis2=-1)
+    tr2 = np.einsum("...ij,...ji->...", F, F)
+    det = np.linalg.det(F)
+    return (tr < 0) & (tr2 - tr**2 < 0) & (det < 0) & (tr * (tr**2 - tr2) - 2.0 * det < 0)
+
+
+@dataclass(frozen=True)
+class SufficientCondition:
+    """The sufficient condition of section III-A.2 (eqs. 10–12), known intrinsics.
+
+    Attributes (paper's symbols; points indexed from 0 here, the paper counts from 1):
+      mu:      μ_i = ‖Â_i^\\ Â_i‖₂ (n,), Â_i the 2×3 block of point i, Â_i^\\ its 3×2 block of Â^\\
+      j:       the reference point, argmax μ (the best choice, sec. III-A.2)
+      gamma:   γ_i = Ẑ_i/Z_i (n,)
+      psi:     ψ_i = γ_i/γ_j (n,), ψ_j = 1
+      delta:   δ_i = ψ_i − 1 (n,), δ_j = 0
+      margin:  Σ_{i≠j} μ_i|δ_i|; the servo is locally stable if margin < 1 (eq. 11)
+      delta_bound: 1/Σ_{i≠j} μ_i: stable if every |δ_i| < delta_bound (eq. 12)
+      volume_measure: V = Π_{i≠j} μ_i, the paper's measure of the robustness domain
+      region_volume:  the volume 2^m/(m!·Π_{i≠j} μ_i) of the polytope Σ μ_i|δ_i| < 1 (m = n−1)
+    """
+
+    mu: np.ndarray
+    j: int
+    gamma: np.ndarray
+    psi: np.ndarray
+    delta: np.ndarray
+    margin: float
+    delta_bound: float
+    volume_measure: float
+    region_volume: float
+
+    @property
+    def holds(self) -> bool:
+        """Σ_{i≠j} μ_i|δ_i| < 1: stability is guaranteed (eq. 11)."""
+        return self.margin < 1.0
+
+    def to_dict(self) -> dict:
+        return {
+            "mu": self.mu.tolist(),
+            "j": self.j,
+            "gamma": self.gamma.tolist(),
+            "psi": self.psi.tolist(),
+            "delta": self.delta.tolist(),
+            "margin": self.margin,
+            "holds": self.holds,
+            "delta_bound": self.delta_bound,
+            "volume_measure": self.volume_measure,
+            "region_volume": self.region_volume,
+        }
+
+
+def sufficient_mu(s_star, z_hat) -> np.ndarray:
+    """μ_i = ‖Â_i^\\ Â_i‖₂ for Â = A(ẑ, s*) (section III-A.2), batched; shape (..., n)."""
+    s = as_points(s_star, "s_star")
+    n = s.shape[-2]
+    z_hat = as_depths(z_hat, n, "z_hat")
+    A_hat = A_matrix(s, z_hat)
+    A_hat_pinv = pseudo_inverse(interaction_matrix(s, z_hat))[..., :3, :]
+    Ai = A_hat.reshape(*A_hat.shape[:-2], n, 2, 3)
+    Aip = np.moveaxis(A_hat_pinv.reshape(*A_hat_pinv.shape[:-2], 3, n, 2), -2, -3)
+    return np.linalg.norm(Aip @ Ai, ord=2, axis=(-2, -1))
+
+
+def sufficient_condition(s_star, z, z_hat, j: int | None = None) -> SufficientCondition:
+    """The sufficient condition Σ_{i≠j} μ_i|δ_i| < 1 (eq. 11) and the uniform bound (eq. 12).
+
+    ``s_star``: (n, 2) normalized desired points; ``z``, ``z_hat``: (n,) true and assumed
+    depths. ``j`` (0-based) overrides the reference point (default argmax μ, the paper's choice).
+    Valid for known intrinsics only.
+    """
+    s, z, z_hat = _inputs(s_star, z, z_hat)
+    if s.ndim != 2:
+        raise ShapeMismatchError("sufficient_condition takes one layout (n, 2); use sufficient_mu")
+    n = s.shape[0]
+    mu = sufficient_mu(s, z_hat)
+    if j is None:
+        j = int(np.argmax(mu))
+    elif not 0 <= j < n:
+        raise InvalidInputError(f"reference point j must be in [0, {n}), got {j}")
+    gamma = z_hat / z
+    psi = gamma / gamma[j]
+    delta = psi - 1.0
+    others = np.arange(n) != j
+    mu_o = mu[others]
+    m = n - 1
+    return SufficientCondition(
+        mu=_frozen(mu),
+        j=j,
+        gamma=_frozen(gamma),
+        psi=_frozen(psi),
+        delta=_frozen(delta),
+        margin=float(np.sum(mu_o * np.abs(delta[others]))),
+        delta_bound=float(1.0 / np.sum(mu_o)),
+        volume_measure=float(np.prod(mu_o)),
+        region_volume=float(2.0**m / (math.factorial(m) * np.prod(mu_o))),
+    )
+
+
+@dataclass(frozen=True)
+class StabilityVerdict:
+    """The prediction of the analysis at s = s*, printed and recorded by the scenarios.
+
+    eigenvalues: the six eigenvalues of Q, by decreasing real part; stable: all real parts < 0;
+    routh_hurwitz: the verdict of the Routh–Hurwitz test on Q11 (known intrinsics only, else
+    None); sufficient: the sufficient condition (known intrinsics only, else None).
+    """
+
+    eigenvalues: np.ndarray
+    routh_hurwitz: bool | None
+    sufficient: SufficientCondition | None
+    intrinsics_known: bool = field(default=True)
+
+    @property
+    def max_real(self) -> float:
+        return float(self.eigenvalues.real.max())
+
+    @property
+    def stable(self) -> bool:
+        return self.max_real < 0.0
+
+    @property
+    def n_unstable(self) -> int:
+        return int(np.sum(self.eigenvalues.real >= 0.0))
+
+    def summary(self) -> str:
+        eig = ", ".join(
+            f"{e.real:+.4f}" + (f"{e.imag:+.4f}j" if abs(e.imag) > 1e-12 else "")
+            for e in self.eigenvalues
+        )
+        lines = [
+            f"predicted: {'STABLE' if self.stable else 'UNSTABLE'} "
+            f"(max Re eig(Q) = {self.max_real:+.5f}, {self.n_unstable} unstable)",
+            f"  eig(Q) = [{eig}]",
+        ]
+        if self.routh_hurwitz is not None:
+            lines.append(
+                f"  Routh–Hurwitz on Q11: {'stable' if self.routh_hurwitz else 'unstable'}"
+            )
+        if self.sufficient is not None:
+            sc = self.sufficient
+            lines.append(
+                f"  sufficient condition: Σμ|δ| = {sc.margin:.4f} "
+                f"({'< 1, stability guaranteed' if sc.holds else '≥ 1, not guaranteed'}); "
+                f"uniform bound δ < {sc.delta_bound:.4f}, j = {sc.j + 1} (1-based)"
+            )
+        else:
+            lines.append("  sufficient condition: n/a (intrinsics not known: all six eigenvalues)")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return {
+            "stable": self.stable,
+            "max_real": self.max_real,
+            "n_unstable": self.n_unstable,
+            "eigenvalues_real": self.eigenvalues.real.tolist(),
+            "eigenvalues_imag": self.eigenvalues.imag.tolist(),
+            "routh_hurwitz": self.routh_hurwitz,
+            "sufficient": None if self.sufficient is None else self.sufficient.to_dict(),
+            "intrinsics_known": self.intrinsics_known,
+        }
+
+
+def predict(s_star, z, z_hat, K=None, K_hat=None) -> StabilityVerdict:
+    """Everything the analysis says at s = s*: eig(Q), Routh–Hurwitz and the sufficient margin.
+
+    Arguments as in :func:`closed_loop_eigenvalues`. When K̂ ≠ K only the eigenvalues apply.
+    """
+    eig = closed_loop_eigenvalues(s_star, z, z_hat, K, K_hat)
+    known = K_hat is None or np.allclose(np.asarray(K_hat, float), np.asarray(K, float))
+    if not known:
+        return StabilityVerdict(_frozen(eig), None, None, intrinsics_known=False)
+    s = s_star if K is None else pixels_to_normalized(as_points(s_star), np.asarray(K, float))
+    rh = bool(routh_hurwitz_stable(q11_matrix(s, z, z_hat)))
+    return StabilityVerdict(_frozen(eig), rh, sufficient_condition(s, z, z_hat))
