@@ -314,7 +314,7 @@ class PandaKinematics:
 
     def _jacobian_pin(self, q_pin: np.ndarray) -> np.ndarray:
         """6×7 LOCAL Jacobian with columns in arm_joint_names order."""
-        J = pin.computeFrameJacobian(self._model, self._data, q_pin, self._frame_id, pin.LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(self._model, self._data, q_pin, self._frame_id, pin.LOCAL)
         if self._perm is not None:
             return J[:, self._perm]
         return np.array(J)
