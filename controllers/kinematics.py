@@ -91,7 +91,7 @@ def _as_vector(x: object, n: int, name: str) -> np.ndarray:
     a = np.asarray(x, dtype=float)
     if a.shape != (n,):
         raise ShapeMismatchError(f"{name} must have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise NonFiniteError(f"{name} holds NaN or inf: {a}")
     return a
 
@@ -480,8 +480,8 @@ def _dls_solve(
         r = sigma_min / cfg.sigma_threshold
         rho2 += (1.0 - r * r) * cfg.max_damping * cfg.max_damping
     if rho2 == 0.0:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            gain = np.where(s > 1e-12, 1.0 / s, 0.0)
+        ok = s > 1e-12
+        gain = np.where(ok, 1.0 / np.where(ok, s, 1.0), 0.0)
     else:
         gain = s / (s * s + rho2)
     qdot = Vt[:6].T @ (gain * (U.T @ twist))

@@ -1,0 +1,77 @@
+"""Benchmark: cost per call of the camera Jacobian, the camera pose, and Jacobian + DLS.
+
+    uv run python -m scenarios.bench_kinematics [--n 5000]
+
+Prints µs per call and the ratio to the 0.2 ms per-step budget. Uses the scene's T_HAND_CAM
+when sim/ provides it, else a stand-in (the cost does not depend on it).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from controllers.kinematics import (
+    DLSConfig,
+    PandaKinematics,
+    benchmark,
+    inverse_kinematics,
+    offset_pose,
+)
+from sim.robot_description import (
+    ARM_JOINT_NAMES,
+    FINGER_JOINT_NAMES,
+    HAND_LINK,
+    panda_urdf_path,
+    share_dir,
+)
+
+BUDGET_US = 200.0
+
+
+def _T_hand_cam() -> tuple[np.ndarray, str]:
+    try:
+        from sim.scene import T_HAND_CAM  # type: ignore[import-not-found]
+
+        return np.asarray(T_HAND_CAM, dtype=float), "sim.scene.T_HAND_CAM"
+    except ImportError:
+        T = np.eye(4)
+        T[:3, 3] = [0.05, 0.0, 0.05]
+        return T, "stand-in (5 cm along hand x and z)"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=5000, help="calls per measurement")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    T_hand_cam, source = _T_hand_cam()
+    kin = PandaKinematics.from_urdf(
+        panda_urdf_path(),
+        share_dir(),
+        T_hand_cam,
+        ARM_JOINT_NAMES,
+        HAND_LINK,
+        {n: 0.02 for n in FINGER_JOINT_NAMES},
+    )
+    benchmark(kin, n=200, seed=args.seed)  # warm-up
+    res = benchmark(kin, n=args.n, seed=args.seed)
+    print(f"T_hand_cam: {source}; {args.n} random configurations; DLSConfig()={DLSConfig()}")
+    for k, v in res.items():
+        print(f"  {k:24s} {v:8.1f} µs/call   ({v / BUDGET_US:5.1%} of the 0.2 ms budget)")
+
+    import time
+
+    q_star = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
+    T_start = offset_pose(kin.camera_pose(q_star), [1e-3, 0, 0], [0, np.deg2rad(1.0), 0])
+    t = time.perf_counter()
+    reps = 50
+    for _ in range(reps):
+        inverse_kinematics(kin, T_start, q_star)
+    print(f"  {'ik_1mm_1deg_ms':24s} {(time.perf_counter() - t) / reps * 1e3:8.2f} ms/call")
+
+
+if __name__ == "__main__":
+    main()
