@@ -408,23 +408,78 @@ def test_ik_raises_project_error_on_unreachable_pose(kin):
     assert kin.within_limits(info.value.q_best)
 
 
-# ---- MuJoCo cross-check (needs sim/'s World and T_HAND_CAM) ----------------------------------
+# ---- MuJoCo cross-checks --------------------------------------------------------------------
+
+
+def _mujoco_panda_with_site(T_hand_cam: np.ndarray):
+    """The same URDF compiled by MuJoCo (geometry stripped: kinematics only), with a site on the
+    hand at T_hand_cam. Independent of sim/: checks Pinocchio against a second engine."""
+    import xml.etree.ElementTree as ET
+
+    mujoco = pytest.importorskip("mujoco")
+    root = ET.parse(panda_urdf_path()).getroot()
+    for link in root.iter("link"):
+        for el in [*link.findall("visual"), *link.findall("collision")]:
+            link.remove(el)
+    spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    spec.compiler.fusestatic = False
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T_hand_cam[:3, :3]).ravel())
+    spec.body(HAND_LINK).add_site(name="cam", pos=T_hand_cam[:3, 3], quat=quat)
+    model = spec.compile()
+    return mujoco, model, mujoco.MjData(model)
+
+
+def _mj_pose_fn(mujoco, model, data):
+    """q (ordered as ARM_JOINT_NAMES) → T_world_site, with fingers at FINGERS (by name)."""
+    adr = [model.joint(n).qposadr[0] for n in ARM_JOINT_NAMES]
+    fadr = {n: model.joint(n).qposadr[0] for n in FINGERS}
+    sid = model.site("cam").id
+
+    def pose(q):
+        data.qpos[:] = 0.0
+        data.qpos[adr] = q
+        for n, a in fadr.items():
+            data.qpos[a] = FINGERS[n]
+        mujoco.mj_kinematics(model, data)
+        T = np.eye(4)
+        T[:3, :3] = data.site_xmat[sid].reshape(3, 3)
+        T[:3, 3] = data.site_xpos[sid]
+        return T
+
+    return pose
+
+
+def test_pinocchio_matches_mujoco_on_the_same_urdf(kin):
+    mujoco, model, data = _mujoco_panda_with_site(stand_in_T_hand_cam())
+    mj_pose = _mj_pose_fn(mujoco, model, data)
+    rng = np.random.default_rng(17)
+    eps = 1e-5
+    worst_pose, worst_twist = 0.0, 0.0
+    for q in random_qs(kin, 20, seed=18):
+        worst_pose = max(worst_pose, np.max(np.abs(mj_pose(q) - kin.camera_pose(q))))
+        qdot = rng.normal(size=7)
+        Tm, Tp = pin.SE3(mj_pose(q - eps * qdot)), pin.SE3(mj_pose(q + eps * qdot))
+        fd = pin.log6(Tm.actInv(Tp)).vector / (2 * eps)
+        rel = np.linalg.norm(kin.camera_jacobian(q) @ qdot - fd) / np.linalg.norm(fd)
+        worst_twist = max(worst_twist, rel)
+    assert worst_pose < 1e-9, worst_pose
+    assert worst_twist < 1e-6, worst_twist
 
 
 def _sim_api():
-    sim = pytest.importorskip("sim")
+    """(World, T_HAND_CAM) from sim/, or skip while sim/ does not provide them yet."""
+    pytest.importorskip("sim")
     try:
-        import sim.world as world_mod  # type: ignore[import-not-found]
-    except ImportError:
-        world_mod = sim
-    T_HAND_CAM = getattr(world_mod, "T_HAND_CAM", getattr(sim, "T_HAND_CAM", None))
-    World = getattr(world_mod, "World", getattr(sim, "World", None))
-    if T_HAND_CAM is None or World is None:
-        pytest.skip("sim/ does not provide World and T_HAND_CAM yet")
+        from sim.world import World  # type: ignore[import-not-found]
+
+        from sim.scene import T_HAND_CAM  # type: ignore[import-not-found]
+    except ImportError as exc:
+        pytest.skip(f"sim/ does not provide World and T_HAND_CAM yet ({exc})")
     return World, np.asarray(T_HAND_CAM, dtype=float)
 
 
-def test_pinocchio_matches_mujoco_camera():
+def test_pinocchio_matches_the_sim_camera():
     World, T_HAND_CAM = _sim_api()
     pytest.skip("sim/ API present but this cross-check is not wired yet")
     del World, T_HAND_CAM
