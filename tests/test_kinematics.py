@@ -467,19 +467,56 @@ def test_pinocchio_matches_mujoco_on_the_same_urdf(kin):
     assert worst_twist < 1e-6, worst_twist
 
 
-def _sim_api():
-    """(World, T_HAND_CAM) from sim/, or skip while sim/ does not provide them yet."""
-    pytest.importorskip("sim")
+def _sim_scene():
+    """sim.scene (T_HAND_CAM, build_model, WRIST_CAMERA), or skip while sim/ lacks them."""
     try:
-        from sim.world import World  # type: ignore[import-not-found]
-
-        from sim.scene import T_HAND_CAM  # type: ignore[import-not-found]
+        from sim import scene
+        from sim.targets import default_posts_target
     except ImportError as exc:
-        pytest.skip(f"sim/ does not provide World and T_HAND_CAM yet ({exc})")
-    return World, np.asarray(T_HAND_CAM, dtype=float)
+        pytest.skip(f"sim/ does not provide its scene yet ({exc})")
+    needed = ("T_HAND_CAM", "build_model", "WRIST_CAMERA", "default_T_world_target")
+    missing = [n for n in needed if not hasattr(scene, n)]
+    if missing:
+        pytest.skip(f"sim.scene does not provide {missing} yet")
+    return scene, default_posts_target
 
 
-def test_pinocchio_matches_the_sim_camera():
-    World, T_HAND_CAM = _sim_api()
-    pytest.skip("sim/ API present but this cross-check is not wired yet")
-    del World, T_HAND_CAM
+def test_pinocchio_matches_the_sim_wrist_camera():
+    """The scene's wrist camera (MuJoCo, with sim's T_HAND_CAM) against Pinocchio built from the
+    same URDF with the same T_HAND_CAM: pose < 1e-9, J·q̇ vs MuJoCo FD twist < 1e-6 relative."""
+    import mujoco
+
+    from controllers.camera import R_MJCAM_CAM
+
+    scene, default_posts_target = _sim_scene()
+    model = scene.build_model(default_posts_target(), scene.default_T_world_target())
+    data = mujoco.MjData(model)
+    fingers = {n: float(getattr(scene, "FINGER_OPENING", 0.04)) for n in FINGER_JOINT_NAMES}
+    kin = PandaKinematics.from_urdf(
+        panda_urdf_path(), share_dir(), scene.T_HAND_CAM, ARM_JOINT_NAMES, HAND_LINK, fingers
+    )
+    adr = [model.joint(n).qposadr[0] for n in ARM_JOINT_NAMES]  # by name, not by position
+    cam = model.camera(scene.WRIST_CAMERA).id
+
+    def mj_T_world_cam(q):
+        data.qpos[adr] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        T = np.eye(4)
+        T[:3, :3] = data.cam_xmat[cam].reshape(3, 3) @ R_MJCAM_CAM  # MuJoCo cam → optical
+        T[:3, 3] = data.cam_xpos[cam]
+        return T
+
+    rng = np.random.default_rng(19)
+    eps = 1e-5
+    worst_pose, worst_twist = 0.0, 0.0
+    for q in random_qs(kin, 20, seed=20):
+        worst_pose = max(worst_pose, np.max(np.abs(mj_T_world_cam(q) - kin.camera_pose(q))))
+        qdot = rng.normal(size=7)
+        Tm = pin.SE3(mj_T_world_cam(q - eps * qdot))
+        Tp = pin.SE3(mj_T_world_cam(q + eps * qdot))
+        fd = pin.log6(Tm.actInv(Tp)).vector / (2 * eps)
+        rel = np.linalg.norm(kin.camera_jacobian(q) @ qdot - fd) / np.linalg.norm(fd)
+        worst_twist = max(worst_twist, rel)
+    assert worst_pose < 1e-9, worst_pose
+    assert worst_twist < 1e-6, worst_twist
