@@ -520,3 +520,35 @@ def test_pinocchio_matches_the_sim_wrist_camera():
         worst_twist = max(worst_twist, rel)
     assert worst_pose < 1e-9, worst_pose
     assert worst_twist < 1e-6, worst_twist
+
+
+def test_pinocchio_matches_the_sim_world():
+    """Through sim.world.World's public API: same joint/velocity limits, same camera pose after
+    reset(q), and the DLS q̇ of a small camera twist, stepped in MuJoCo, moves the camera by
+    about twist·dt (dynamics: only loosely)."""
+    try:
+        from sim.scene import T_HAND_CAM
+        from sim.world import World, WorldConfig
+    except ImportError as exc:
+        pytest.skip(f"sim/ does not provide World and T_HAND_CAM yet ({exc})")
+    world = World(WorldConfig())
+    kin = PandaKinematics.from_urdf(
+        panda_urdf_path(), share_dir(), T_HAND_CAM, world.joint_names, HAND_LINK, FINGERS
+    )
+    np.testing.assert_array_equal(world.joint_limits[:, 0], kin.q_lower)
+    np.testing.assert_array_equal(world.joint_limits[:, 1], kin.q_upper)
+    np.testing.assert_array_equal(world.velocity_limits, kin.v_max)
+    for q in random_qs(kin, 10, seed=21):
+        obs = world.reset(q)
+        assert np.max(np.abs(obs.T_world_cam - kin.camera_pose(obs.q))) < 1e-9
+    # a slow twist in the optical frame: 1 cm/s along the optical axis + 0.05 rad/s about it
+    q0 = world.reset().q
+    twist = np.array([0.0, 0.0, 0.01, 0.0, 0.0, 0.05])
+    assert kin.within_limits(q0)
+    T0 = world.T_world_cam()
+    for _ in range(25):  # 0.5 s, re-solving each period as the loop does
+        res = twist_to_joint_velocities(kin, world.q, twist, dt=0.02)
+        world.step(res.qdot)
+    moved = pin.log6(pin.SE3(T0).actInv(pin.SE3(world.T_world_cam()))).vector / 0.5
+    np.testing.assert_allclose(moved, twist, atol=1e-3)  # servo start-up lag ~3e-4
+    world.close()
