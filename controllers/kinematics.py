@@ -121,7 +121,7 @@ class PandaKinematics:
 
     Build it with :meth:`from_urdf`. Immutable from the outside: the Pinocchio model is private
     and the private ``Data`` is a scratch workspace fully recomputed from ``q`` on every call,
-    so results never depend on call order.
+    so results never depend on call order (not thread-safe: one object per thread).
 
     Attributes:
         arm_joint_names: the 7 arm joint names; the order of every ``q``/``q̇`` and of the
