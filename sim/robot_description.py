@@ -48,4 +48,4 @@ def resolve_package_uri(uri: str) -> Path:
     prefix = "package://"
     if not uri.startswith(prefix):
         return Path(uri)
-    return share_dir() / uri[len(prefix):]
+    return share_dir() / uri[len(prefix) :]

@@ -1,0 +1,338 @@
+"""Dot extraction with OpenCV: sub-pixel centres, in the target's order, lost points explicit.
+
+Pipeline per frame (640×480: ~1–2 ms): grey → Otsu threshold → external contours of dark
+blobs → filters (area, circularity, convexity, a bright ring around the blob, not touching the
+image border) → intensity-weighted moments on the grey image (sub-pixel, ~0.05 px on renders).
+
+Correspondence (everything in IBVS: a swapped pair diverges in a few steps):
+
+* first frame (``previous is None``): *geometric ordering* against the known layout
+  (``reference_pixels``, e.g. the desired image points s* or the projection at a nominal pose).
+  Every similarity sending the two farthest reference points onto an ordered pair of detections
+  is tried; the reference is mapped, matched one-to-one to the detections, and scored by the
+  residual of the best orientation-preserving affine fit. It works for any in-plane rotation
+  of an asymmetric layout; for symmetric layouts the candidate with the smaller rotation wins
+  and near-ties are refused (``UNMATCHED``), never guessed. All n points must be seen.
+* next frames: nearest neighbour to the previous positions within a gate, one-to-one.
+
+A point that is not found (cut by the border, occluded, dropped) is reported ``seen = False``
+with NaN pixels, and the status is ``LOST``. Faults for experiments (noise, drops) are
+injected through :class:`Faults` and an explicit ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import enum
+import itertools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
+
+
+class DetectionStatus(enum.Enum):
+    OK = "ok"  # every point seen, in the target's order
+    LOST = "lost"  # at least one point not seen (see ``seen``); the others are in order
+    UNMATCHED = "unmatched"  # first frame: no unambiguous correspondence (nothing reported)
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """Ordered image points of one frame.
+
+    ``pixels`` (n, 2) (u right, v down; NaN where not seen), ``seen`` (n,) bool, ``status``;
+    ``tracked`` (n, 2): last known position of every point (for the tracker, not a measurement);
+    ``n_candidates``: blobs that passed the filters.
+    """
+
+    pixels: np.ndarray
+    seen: np.ndarray
+    status: DetectionStatus
+    tracked: np.ndarray
+    n_candidates: int
+
+    @property
+    def ok(self) -> bool:
+        return self.status is DetectionStatus.OK
+
+
+@dataclass(frozen=True)
+class ExtractorConfig:
+    """Blob filters and tracking gates (pixels unless stated)."""
+
+    min_area: float = 12.0
+    max_area_fraction: float = 0.05  # of the image area
+    min_circularity: float = 0.75  # 4πA/P²
+    min_convexity: float = 0.9  # A / hull area
+    border_margin: int = 2  # a blob whose box comes closer than this to the border is cut
+    ring_min_bright: float = 0.9  # fraction of bright pixels in the ring around the blob
+    gate_fraction: float = 0.4  # tracking gate, × the smallest distance between points
+    max_gate: float = 40.0
+    max_affine_residual: float = 0.06  # first frame, × the RMS radius of the layout
+    ambiguity_ratio: float = 2.0  # second-best / best residual below this → rotation tie-break
+    max_rotation_tie: float = math.radians(10.0)  # tie-break needs rotations this far apart
+
+    def __post_init__(self) -> None:
+        if self.min_area <= 0 or not (0 < self.max_area_fraction < 1):
+            raise ConfigurationError("bad blob area limits")
+        if not (0 < self.min_circularity <= 1 and 0 < self.min_convexity <= 1):
+            raise ConfigurationError("circularity/convexity thresholds must be in (0, 1]")
+        if self.border_margin < 0 or self.gate_fraction <= 0 or self.max_gate <= 0:
+            raise ConfigurationError("border margin and gates must be positive")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Injected measurement faults: Gaussian pixel noise (std, px), random and forced drops."""
+
+    noise_std_px: float = 0.0
+    drop_probability: float = 0.0
+    dropped: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.noise_std_px < 0 or not (0 <= self.drop_probability <= 1):
+            raise ConfigurationError(f"bad faults {self}")
+
+    @property
+    def active(self) -> bool:
+        return self.noise_std_px > 0 or self.drop_probability > 0 or bool(self.dropped)
+
+
+class DotExtractor:
+    """Extract the n dots of a target from wrist images, in the target's order.
+
+    ``reference_pixels`` (n, 2): the layout the first frame is ordered against (any rotation,
+    scale and moderate perspective). Stateless: tracking state is the ``previous`` Detection
+    passed in, so the same inputs always give the same output.
+    """
+
+    def __init__(
+        self,
+        reference_pixels: np.ndarray,
+        image_size: tuple[int, int],
+        config: ExtractorConfig = ExtractorConfig(),
+        faults: Faults = Faults(),
+    ) -> None:
+        ref = np.array(reference_pixels, dtype=float)
+        if ref.ndim != 2 or ref.shape[1] != 2 or len(ref) < 3:
+            raise ShapeMismatchError(f"reference_pixels must be (n >= 3, 2), got {ref.shape}")
+        if not np.all(np.isfinite(ref)):
+            raise InvalidInputError("reference_pixels must be finite")
+        width, height = (int(v) for v in image_size)
+        if width <= 0 or height <= 0:
+            raise InvalidInputError(f"bad image size {image_size}")
+        if any(i < 0 or i >= len(ref) for i in faults.dropped):
+            raise ConfigurationError(f"dropped indices out of range: {faults.dropped}")
+        ref.setflags(write=False)
+        self._ref = ref
+        self._size = (width, height)
+        self._cfg = config
+        self._faults = faults
+        d = np.linalg.norm(ref[:, None] - ref[None], axis=-1)
+        self._pair = np.unravel_index(np.argmax(d), d.shape)
+        self._ref_rms = float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean()))
+        self._max_area = config.max_area_fraction * width * height
+        self._kernel_cache: dict[int, np.ndarray] = {}
+
+    @property
+    def n_points(self) -> int:
+        return len(self._ref)
+
+    @property
+    def reference_pixels(self) -> np.ndarray:
+        return self._ref
+
+    # --- public -------------------------------------------------------------------------
+    def detect(
+        self,
+        image: np.ndarray,
+        previous: Detection | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Detection:
+        """Ordered dots of ``image`` (H, W, 3 uint8 RGB or H, W grey).
+
+        ``previous`` None (or UNMATCHED) → first-frame geometric ordering; else tracking.
+        ``rng`` is required when faults are configured (noise / random drops).
+        """
+        if self._faults.active and (self._faults.noise_std_px > 0
+                                    or self._faults.drop_probability > 0) and rng is None:
+            raise ConfigurationError("faults with noise or random drops need an rng")
+        centres = self.candidates(image)
+        n = self.n_points
+        if previous is None or previous.status is DetectionStatus.UNMATCHED:
+            order = self._initial_order(centres)
+            if order is None:
+                nan = np.full((n, 2), np.nan)
+                return Detection(nan, np.zeros(n, bool), DetectionStatus.UNMATCHED,
+                                 nan.copy(), len(centres))
+            pixels = centres[order]
+            seen = np.ones(n, bool)
+        else:
+            if previous.tracked.shape != (n, 2):
+                raise ShapeMismatchError("previous detection is for another target")
+            pixels, seen = self._track(centres, previous.tracked)
+        tracked = pixels.copy()
+        if previous is not None and previous.status is not DetectionStatus.UNMATCHED:
+            tracked[~seen] = previous.tracked[~seen]
+        pixels, seen = self._apply_faults(pixels, seen, rng)
+        pixels[~seen] = np.nan
+        status = DetectionStatus.OK if seen.all() else DetectionStatus.LOST
+        return Detection(pixels, seen, status, tracked, len(centres))
+
+    def candidates(self, image: np.ndarray) -> np.ndarray:
+        """Sub-pixel centres (m, 2) of every dark, round blob fully inside the image."""
+        img = np.asarray(image)
+        if img.ndim == 3:
+            grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        elif img.ndim == 2:
+            grey = img
+        else:
+            raise ShapeMismatchError(f"image must be (H, W, 3) or (H, W), got {img.shape}")
+        if grey.dtype != np.uint8:
+            raise InvalidInputError(f"image must be uint8, got {grey.dtype}")
+        H, W = grey.shape
+        if (W, H) != self._size:
+            raise ShapeMismatchError(f"image is {W}x{H}, extractor expects {self._size}")
+        thr, binary = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+        # two-level hierarchy: outer boundaries of dark components (level 0) and their holes;
+        # a dot is an outer boundary (nested inside a bright region, itself possibly a hole).
+        contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+        cfg = self._cfg
+        m = cfg.border_margin
+        out = []
+        if hierarchy is None:
+            return np.zeros((0, 2))
+        for idx, c in enumerate(contours):
+            if hierarchy[0, idx, 3] != -1 or len(c) < 5:
+                continue  # a hole boundary, or too small to be a dot
+            x, y, w, h = cv2.boundingRect(c)
+            if x < m or y < m or x + w > W - m or y + h > H - m:
+                continue  # cut by (or touching) the border: centroid would be biased
+            area = cv2.contourArea(c)
+            if area < cfg.min_area or area > self._max_area:
+                continue
+            perim = cv2.arcLength(c, True)
+            if perim <= 0 or 4.0 * math.pi * area / (perim * perim) < cfg.min_circularity:
+                continue
+            hull = cv2.contourArea(cv2.convexHull(c))
+            if hull <= 0 or area / hull < cfg.min_convexity:
+                continue
+            k = max(2, int(round(0.35 * max(w, h))))
+            x0, y0, x1, y1 = x - k, y - k, x + w + k, y + h + k
+            if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+                continue
+            ring = binary[y0:y1, x0:x1]
+            inner = ring[k:-k, k:-k]
+            n_ring = ring.size - inner.size
+            dark_ring = int(np.count_nonzero(ring)) - int(np.count_nonzero(inner))
+            if n_ring <= 0 or 1.0 - dark_ring / n_ring < cfg.ring_min_bright:
+                continue  # not a dark dot on a bright background
+            centre = self._weighted_centre(grey, binary, x, y, w, h, thr)
+            if centre is not None:
+                out.append(centre)
+        return np.array(out, dtype=float).reshape(-1, 2)
+
+    # --- internals ----------------------------------------------------------------------
+    @staticmethod
+    def _weighted_centre(grey, binary, x, y, w, h, thr) -> np.ndarray | None:
+        p = 2
+        x0, y0 = max(x - p, 0), max(y - p, 0)
+        x1, y1 = min(x + w + p, grey.shape[1]), min(y + h + p, grey.shape[0])
+        roi = grey[y0:y1, x0:x1].astype(np.float32)
+        # white level: the bright pixels of the ROI (anti-aliased edge pixels weigh partially)
+        bright = roi[binary[y0:y1, x0:x1] == 0]
+        white = float(np.median(bright)) if bright.size else float(thr) * 2.0
+        wgt = np.clip(white - roi, 0.0, None)
+        mom = cv2.moments(wgt, binaryImage=False)
+        if mom["m00"] <= 0:
+            return None
+        return np.array([x0 + mom["m10"] / mom["m00"], y0 + mom["m01"] / mom["m00"]])
+
+    def _initial_order(self, centres: np.ndarray) -> np.ndarray | None:
+        n, ref, cfg = self.n_points, self._ref, self._cfg
+        m = len(centres)
+        if m < n:
+            return None
+        a, b = self._pair
+        ra, rb = complex(*ref[a]), complex(*ref[b])
+        refc = ref[:, 0] + 1j * ref[:, 1]
+        detc = centres[:, 0] + 1j * centres[:, 1]
+        results: dict[tuple[int, ...], tuple[float, float]] = {}
+        for c, d in itertools.permutations(range(m), 2):
+            alpha = (detc[d] - detc[c]) / (rb - ra)
+            mapped = alpha * (refc - ra) + detc[c]
+            dist = np.abs(mapped[:, None] - detc[None, :])
+            assign = np.argmin(dist, axis=1)
+            if len(set(assign.tolist())) < n:
+                continue
+            key = tuple(assign.tolist())
+            if key in results:
+                continue
+            res = self._affine_residual(ref, centres[assign])
+            if res is None:
+                continue
+            results[key] = (res, abs(math.atan2(alpha.imag, alpha.real)))
+        if not results:
+            return None
+        ranked = sorted(results.items(), key=lambda kv: kv[1][0])
+        best_key, (best_res, best_rot) = ranked[0]
+        if best_res > cfg.max_affine_residual:
+            return None
+        for key, (res, rot) in ranked[1:]:
+            if res > cfg.ambiguity_ratio * best_res + 1e-3:
+                break
+            # a rival fits (almost) as well: keep the smaller rotation if clearly smaller
+            if abs(rot - best_rot) < cfg.max_rotation_tie:
+                return None
+            if rot < best_rot:
+                best_key, best_rot = key, rot
+        return np.array(best_key)
+
+    def _affine_residual(self, ref: np.ndarray, det: np.ndarray) -> float | None:
+        """RMS residual of the LS affine det ≈ A ref + t, / layout RMS radius; None if mirrored."""
+        X = np.c_[ref, np.ones(len(ref))]
+        sol, *_ = np.linalg.lstsq(X, det, rcond=None)
+        A = sol[:2].T
+        if np.linalg.det(A) <= 0:
+            return None
+        r = X @ sol - det
+        scale = math.sqrt(abs(np.linalg.det(A)))
+        return float(np.sqrt((r**2).sum(1).mean())) / (scale * self._ref_rms)
+
+    def _track(self, centres: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n_points
+        pixels = np.full((n, 2), np.nan)
+        seen = np.zeros(n, bool)
+        if len(centres) == 0:
+            return pixels, seen
+        d_pts = np.linalg.norm(last[:, None] - last[None], axis=-1) + np.eye(n) * 1e9
+        gate = min(self._cfg.max_gate, self._cfg.gate_fraction * float(d_pts.min()))
+        dist = np.linalg.norm(last[:, None] - centres[None], axis=-1)
+        # greedy one-to-one by increasing distance (mutual nearest neighbours within the gate)
+        used = set()
+        for flat in np.argsort(dist, axis=None):
+            i, j = divmod(int(flat), len(centres))
+            if dist[i, j] > gate:
+                break
+            if seen[i] or j in used:
+                continue
+            pixels[i] = centres[j]
+            seen[i] = True
+            used.add(j)
+        return pixels, seen
+
+    def _apply_faults(self, pixels, seen, rng):
+        f = self._faults
+        pixels = pixels.copy()
+        seen = seen.copy()
+        if f.dropped:
+            seen[list(f.dropped)] = False
+        if f.drop_probability > 0:
+            seen &= rng.random(len(seen)) >= f.drop_probability
+        if f.noise_std_px > 0:
+            pixels = pixels + rng.normal(0.0, f.noise_std_px, size=pixels.shape)
+        return pixels, seen
+
