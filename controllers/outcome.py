@@ -1,0 +1,286 @@
+"""How a servo run ends: a named :class:`Outcome` decided by a pure, functional monitor.
+
+Shared by the free-flying camera (sim/free_camera.py) and the robot closed loop. A run is fed,
+iteration by iteration, a :class:`MonitorSample`; :func:`update` folds it into an immutable
+:class:`MonitorState` which knows the ``outcome`` (``None`` while running) and the iteration at
+which it was decided. :func:`classify_series` does the same fold vectorized over recorded
+series (batch runs), with identical results.
+
+Classification uses the feature error ‖s − s*‖ in **pixels** and the camera pose error, never
+the task error ‖e‖ = ‖L̂⁺(s − s*)‖ alone: when Q (eq. 8) has a positive eigenvalue the loop
+often settles at a spurious equilibrium where e (hence the twist v = −λe, eq. 6) vanishes while
+s ≠ s*. That is :attr:`Outcome.LOCAL_MINIMUM`, distinct from unbounded growth
+(:attr:`Outcome.DIVERGED`).
+
+Decision rules, checked in this order at every iteration k (first match wins):
+
+1. FEATURES_LOST: a point is not visible (outside the image) or some depth Z < ``min_depth``
+   (near or behind the camera).
+2. DIVERGED: a non-finite sample, or ‖s − s*‖ > ``divergence_factor`` × (the minimum seen so far)
+   and > ``divergence_floor_px``, or the translation error > ``max_translation``.
+3. CONVERGED: ‖s − s*‖ < ``feature_tol_px`` and the pose error below (``translation_tol``,
+   ``rotation_tol``) (a NaN pose error — pose unknown — is not checked) for ``dwell``
+   consecutive iterations.
+4. LOCAL_MINIMUM: the twist norm ‖v‖ < ``twist_dead`` while ‖s − s*‖ ≥ ``feature_tol_px`` for
+   ``dwell`` consecutive iterations.
+5. ITERATION_CAP: iteration k reaches ``max_iterations`` − 1 with none of the above.
+
+JOINT_LIMIT and SINGULAR are set by the robot loop itself (:func:`finish`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.errors import InvalidInputError, ShapeMismatchError
+
+
+class Outcome(enum.Enum):
+    """How a servo run ended."""
+
+    CONVERGED = "converged"  # s → s* and the pose → the desired pose
+    LOCAL_MINIMUM = "local_minimum"  # v ≈ 0 (e ≈ 0) while s ≠ s*: spurious equilibrium
+    DIVERGED = "diverged"  # unbounded growth of ‖s − s*‖ or of the pose error
+    FEATURES_LOST = "features_lost"  # a point left the image or came near/behind the camera
+    JOINT_LIMIT = "joint_limit"  # robot loop: a joint limit stopped the motion
+    SINGULAR = "singular"  # robot loop: singular arm Jacobian
+    ITERATION_CAP = "iteration_cap"  # none of the above within the iteration budget
+
+
+@dataclass(frozen=True)
+class OutcomeCriteria:
+    """Thresholds of the monitor (see the module docstring for the rules).
+
+    feature_tol_px: ‖s − s*‖ (Euclidean norm over all 2n pixel coordinates) for convergence;
+    translation_tol (m) / rotation_tol (rad): pose error for convergence;
+    dwell: consecutive iterations a convergence / stall condition must hold;
+    twist_dead: ‖v‖ (m/s and rad/s mixed, the 6-vector norm) below which the loop is stalled;
+    divergence_factor, divergence_floor_px: growth of ‖s − s*‖ over its running minimum;
+    max_translation (m): pose error beyond which the run diverged;
+    min_depth (m): a point nearer than this is lost; max_iterations: the budget.
+    """
+
+    feature_tol_px: float = 0.5
+    translation_tol: float = 1e-4
+    rotation_tol: float = math.radians(0.01)
+    dwell: int = 10
+    twist_dead: float = 1e-6
+    divergence_factor: float = 50.0
+    divergence_floor_px: float = 50.0
+    max_translation: float = 1.0
+    min_depth: float = 0.05
+    max_iterations: int = 2000
+
+    def __post_init__(self) -> None:
+        positive = {
+            "feature_tol_px": self.feature_tol_px,
+            "translation_tol": self.translation_tol,
+            "rotation_tol": self.rotation_tol,
+            "twist_dead": self.twist_dead,
+            "divergence_floor_px": self.divergence_floor_px,
+            "max_translation": self.max_translation,
+        }
+        for name, v in positive.items():
+            if not (math.isfinite(v) and v > 0):
+                raise InvalidInputError(f"OutcomeCriteria.{name} must be finite and > 0, got {v}")
+        if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
+            raise InvalidInputError(
+                f"OutcomeCriteria.divergence_factor must be > 1, got {self.divergence_factor}"
+            )
+        if not (math.isfinite(self.min_depth) and self.min_depth >= 0):
+            raise InvalidInputError(f"OutcomeCriteria.min_depth must be ≥ 0, got {self.min_depth}")
+        if self.dwell < 1 or self.max_iterations < 1:
+            raise InvalidInputError(
+                f"dwell and max_iterations must be ≥ 1, got {self.dwell}, {self.max_iterations}"
+            )
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class MonitorSample:
+    """What the monitor sees at one iteration.
+
+    feature_error_px: ‖s − s*‖ in pixels; translation_error (m) and rotation_error (rad, ‖θu‖):
+    camera pose error w.r.t. the desired pose (NaN if unknown); twist_norm: ‖v‖;
+    min_depth: min_i Z_i (m); all_visible: every point inside the image.
+    """
+
+    iteration: int
+    feature_error_px: float
+    translation_error: float
+    rotation_error: float
+    twist_norm: float
+    min_depth: float
+    all_visible: bool
+
+
+@dataclass(frozen=True)
+class MonitorState:
+    """The fold of the samples so far. ``outcome`` is None while the run goes on."""
+
+    outcome: Outcome | None = None
+    outcome_iteration: int | None = None
+    iterations: int = 0
+    min_feature_error_px: float = math.inf
+    min_iteration: int | None = None
+    max_feature_error_px: float = 0.0
+    last_feature_error_px: float = math.nan
+    converged_run: int = 0
+    stalled_run: int = 0
+
+    @property
+    def running(self) -> bool:
+        return self.outcome is None
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["outcome"] = None if self.outcome is None else self.outcome.value
+        return d
+
+
+def finish(state: MonitorState, outcome: Outcome, iteration: int) -> MonitorState:
+    """Set an outcome decided outside the monitor (JOINT_LIMIT, SINGULAR, …); first one wins."""
+    if state.outcome is not None:
+        return state
+    return dataclasses.replace(state, outcome=outcome, outcome_iteration=int(iteration))
+
+
+def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria) -> MonitorState:
+    """Fold one sample into the state (pure); once an outcome is set, the state is returned."""
+    if state.outcome is not None:
+        return state
+    fe = float(sample.feature_error_px)
+    te, re = float(sample.translation_error), float(sample.rotation_error)
+    k = int(sample.iteration)
+    new_min = fe < state.min_feature_error_px
+    mn = fe if new_min else state.min_feature_error_px
+    conv = (
+        fe < criteria.feature_tol_px
+        and not te >= criteria.translation_tol
+        and not re >= criteria.rotation_tol
+    )
+    stall = sample.twist_norm < criteria.twist_dead and fe >= criteria.feature_tol_px
+    conv_run = state.converged_run + 1 if conv else 0
+    stall_run = state.stalled_run + 1 if stall else 0
+    outcome = None
+    if not sample.all_visible or not sample.min_depth >= criteria.min_depth:
+        outcome = Outcome.FEATURES_LOST
+    elif (
+        not (math.isfinite(fe) and math.isfinite(sample.twist_norm))
+        or (fe > criteria.divergence_factor * mn and fe > criteria.divergence_floor_px)
+        or te > criteria.max_translation
+    ):
+        outcome = Outcome.DIVERGED
+    elif conv_run >= criteria.dwell:
+        outcome = Outcome.CONVERGED
+    elif stall_run >= criteria.dwell:
+        outcome = Outcome.LOCAL_MINIMUM
+    elif k >= criteria.max_iterations - 1:
+        outcome = Outcome.ITERATION_CAP
+    return MonitorState(
+        outcome=outcome,
+        outcome_iteration=None if outcome is None else k,
+        iterations=state.iterations + 1,
+        min_feature_error_px=mn,
+        min_iteration=k if new_min else state.min_iteration,
+        max_feature_error_px=max(state.max_feature_error_px, fe)
+        if math.isfinite(fe)
+        else state.max_feature_error_px,
+        last_feature_error_px=fe,
+        converged_run=conv_run,
+        stalled_run=stall_run,
+    )
+
+
+def _run_length(b: np.ndarray) -> np.ndarray:
+    """Length of the run of True ending at each index along the last axis (0 where False)."""
+    T = b.shape[-1]
+    idx = np.arange(T)
+    last_false = np.where(b, -1, idx)
+    last_false = np.maximum.accumulate(last_false, axis=-1)
+    return np.where(b, idx - last_false, 0)
+
+
+@dataclass(frozen=True)
+class SeriesOutcome:
+    """Vectorized classification of B runs (arrays of shape (B,)): the outcome codes (index in
+    ``list(Outcome)``, −1 while undecided), the iteration of the decision (−1 if undecided) and
+    the running-minimum feature error at that iteration."""
+
+    code: np.ndarray
+    iteration: np.ndarray
+    min_feature_error_px: np.ndarray
+
+    def outcomes(self) -> list[Outcome | None]:
+        members = list(Outcome)
+        return [None if c < 0 else members[c] for c in self.code.tolist()]
+
+
+def classify_series(
+    feature_error_px: np.ndarray,
+    translation_error: np.ndarray,
+    rotation_error: np.ndarray,
+    twist_norm: np.ndarray,
+    min_depth: np.ndarray,
+    all_visible: np.ndarray,
+    criteria: OutcomeCriteria,
+) -> SeriesOutcome:
+    """The fold of :func:`update` over recorded series, vectorized: arrays (B, T) or (T,).
+
+    Iteration k of the series is column k. Gives the same outcome and iteration as folding
+    :func:`update` sample by sample (tested). Runs still undecided at the last column get −1.
+    """
+    fe = np.atleast_2d(np.asarray(feature_error_px, dtype=float))
+    arrs = [
+        np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)), fe.shape)
+        for a in (translation_error, rotation_error, twist_norm, min_depth)
+    ]
+    te, re, tw, md = arrs
+    vis = np.broadcast_to(np.atleast_2d(np.asarray(all_visible, dtype=bool)), fe.shape)
+    if fe.ndim != 2:
+        raise ShapeMismatchError(f"series must be (T,) or (B, T), got {fe.shape}")
+    B, T = fe.shape
+    fe_min = np.minimum.accumulate(np.where(np.isnan(fe), np.inf, fe), axis=-1)
+    c = criteria
+    with np.errstate(invalid="ignore"):
+        conv = (fe < c.feature_tol_px) & ~(te >= c.translation_tol) & ~(re >= c.rotation_tol)
+        stall = (tw < c.twist_dead) & (fe >= c.feature_tol_px)
+        lost = ~vis | ~(md >= c.min_depth)
+        div = (
+            ~(np.isfinite(fe) & np.isfinite(tw))
+            | ((fe > c.divergence_factor * fe_min) & (fe > c.divergence_floor_px))
+            | (te > c.max_translation)
+        )
+    conv_d = _run_length(conv) >= c.dwell
+    stall_d = _run_length(stall) >= c.dwell
+    cap = np.zeros((B, T), dtype=bool)
+    if T >= c.max_iterations:
+        cap[:, c.max_iterations - 1] = True
+    members = list(Outcome)
+    code = np.full((B, T), -1)
+    # assign in reverse priority so that the highest-priority rule wins
+    for mask, out in (
+        (cap, Outcome.ITERATION_CAP),
+        (stall_d, Outcome.LOCAL_MINIMUM),
+        (conv_d, Outcome.CONVERGED),
+        (div, Outcome.DIVERGED),
+        (lost, Outcome.FEATURES_LOST),
+    ):
+        code = np.where(mask, members.index(out), code)
+    decided = code >= 0
+    any_dec = decided.any(axis=-1)
+    first = np.where(any_dec, decided.argmax(axis=-1), -1)
+    rows = np.arange(B)
+    col = np.maximum(first, 0)
+    return SeriesOutcome(
+        code=np.where(any_dec, code[rows, col], -1),
+        iteration=first,
+        min_feature_error_px=fe_min[rows, col],
+    )
