@@ -67,7 +67,7 @@ def rot_z(angle: float) -> np.ndarray:
 
 
 def look_at_optical(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0, 0, 1)) -> np.ndarray:
-    """T_world_cam of an OPTICAL camera (x right, y down, z forward) at ``eye`` looking at ``target``.
+    """Pose T_world_cam of an OPTICAL camera (x right, y down, z fwd) at ``eye`` facing ``target``.
 
     The image "up" (−y) is as close as possible to the world direction ``up``.
     """

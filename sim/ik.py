@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from controllers.camera import R_MJCAM_CAM
+from sim._mujoco import mujoco
 from sim.geometry import as_transform, make_transform
 from sim.robot_description import ARM_JOINT_NAMES
 from sim.scene import WRIST_CAMERA
@@ -78,7 +78,8 @@ def solve_camera_ik(
     jacr = np.zeros((3, model.nv))
     ep = er = np.inf
     it = 0
-    for it in range(1, max_iter + 1):
+    for _it in range(1, max_iter + 1):
+        it = _it
         data.qpos[qadr] = q
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)

@@ -220,7 +220,7 @@ class DotExtractor:
             hull = cv2.contourArea(cv2.convexHull(c))
             if hull <= 0 or area / hull < cfg.min_convexity:
                 continue
-            k = max(2, int(round(0.35 * max(w, h))))
+            k = max(2, round(0.35 * max(w, h)))
             x0, y0, x1, y1 = x - k, y - k, x + w + k, y + h + k
             if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
                 continue

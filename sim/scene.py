@@ -18,11 +18,11 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from controllers.camera import R_MJCAM_CAM, Intrinsics
 from controllers.errors import ConfigurationError
+from sim._mujoco import mujoco
 from sim.geometry import as_transform, look_at_optical
 from sim.robot_description import (
     ARM_JOINT_NAMES,

@@ -260,10 +260,10 @@ def texture_image(target: Target) -> np.ndarray:
     sub = (np.arange(ss) + 0.5) / ss - 0.5
     img = np.ones((rows, cols))
     for (x, y, _), r in zip(target.points, target.radii):
-        c0 = int(math.floor((x + w / 2 - r) / sx)) - 1
-        c1 = int(math.ceil((x + w / 2 + r) / sx)) + 1
-        r0 = int(math.floor((h / 2 - y - r) / sy)) - 1
-        r1 = int(math.ceil((h / 2 - y + r) / sy)) + 1
+        c0 = math.floor((x + w / 2 - r) / sx) - 1
+        c1 = math.ceil((x + w / 2 + r) / sx) + 1
+        r0 = math.floor((h / 2 - y - r) / sy) - 1
+        r1 = math.ceil((h / 2 - y + r) / sy) + 1
         cc = np.arange(max(c0, 0), min(c1, cols))
         rr = np.arange(max(r0, 0), min(r1, rows))
         X = -w / 2 + (cc[None, :, None, None] + 0.5 + sub[None, None, None, :]) * sx

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from controllers.camera import R_MJCAM_CAM, Intrinsics
@@ -29,6 +28,7 @@ from controllers.errors import (
     RenderingUnavailableError,
     ShapeMismatchError,
 )
+from sim._mujoco import GL_HELP, mujoco
 from sim.geometry import as_transform, inverse, make_transform, transform_points
 from sim.robot_description import ARM_JOINT_NAMES, HAND_LINK
 from sim.scene import (
@@ -40,13 +40,6 @@ from sim.scene import (
     default_T_world_target,
 )
 from sim.targets import Target, planar_dot_target
-
-_GL_HELP = (
-    "MuJoCo could not create a headless OpenGL context (MUJOCO_GL={gl!r}): {err}. "
-    "Install an EGL/OpenGL runtime, e.g. on Debian/Ubuntu `apt-get install libegl1 libgl1 "
-    "libegl-mesa0` (Mesa's software llvmpipe works without a GPU), or use the world without "
-    "rendering (render=False, project_target())."
-)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -338,7 +331,7 @@ def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Ren
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # GL platform missing / broken: ImportError, RuntimeError, ...
         gl = os.environ.get("MUJOCO_GL")
-        raise RenderingUnavailableError(_GL_HELP.format(gl=gl, err=exc)) from exc
+        raise RenderingUnavailableError(GL_HELP.format(gl=gl, err=exc)) from exc
 
 
 def angle_between_rotations(R1: np.ndarray, R2: np.ndarray) -> float:
