@@ -13,7 +13,9 @@ Correspondence (everything in IBVS: a swapped pair diverges in a few steps):
   residual of the best orientation-preserving affine fit. It works for any in-plane rotation
   of an asymmetric layout; for symmetric layouts the candidate with the smaller rotation wins
   and near-ties are refused (``UNMATCHED``), never guessed. All n points must be seen.
-* next frames: nearest neighbour to the previous positions within a gate, one-to-one.
+* next frames: nearest neighbour to the previous positions within a gate, one-to-one (the
+  inter-frame motion must stay below ``gate_fraction`` × the smallest point spacing; beyond,
+  points are reported lost, and with fewer than 3 left the status is ``UNMATCHED``).
 
 A point that is not found (cut by the border, occluded, dropped) is reported ``seen = False``
 with NaN pixels, and the status is ``LOST``. Faults for experiments (noise, drops) are
@@ -45,7 +47,8 @@ class Detection:
 
     ``pixels`` (n, 2) (u right, v down; NaN where not seen), ``seen`` (n,) bool, ``status``;
     ``tracked`` (n, 2): last known position of every point (for the tracker, not a measurement);
-    ``n_candidates``: blobs that passed the filters.
+    ``n_candidates``: blobs that passed the filters; ``found`` (n,): found by the extractor
+    (``seen`` additionally reflects injected drops).
     """
 
     pixels: np.ndarray
@@ -53,6 +56,7 @@ class Detection:
     status: DetectionStatus
     tracked: np.ndarray
     n_candidates: int
+    found: np.ndarray
 
     @property
     def ok(self) -> bool:
@@ -167,20 +171,28 @@ class DotExtractor:
             if order is None:
                 nan = np.full((n, 2), np.nan)
                 return Detection(nan, np.zeros(n, bool), DetectionStatus.UNMATCHED,
-                                 nan.copy(), len(centres))
+                                 nan.copy(), len(centres), np.zeros(n, bool))
             pixels = centres[order]
             seen = np.ones(n, bool)
         else:
             if previous.tracked.shape != (n, 2):
                 raise ShapeMismatchError("previous detection is for another target")
-            pixels, seen = self._track(centres, previous.tracked)
+            pixels, seen = self._track(centres, previous.tracked, previous.found)
+            if seen.sum() < min(3, n):
+                # too few points to keep the correspondence: say so, re-initialise later
+                nan = np.full((n, 2), np.nan)
+                return Detection(nan, np.zeros(n, bool), DetectionStatus.UNMATCHED,
+                                 nan.copy(), len(centres), np.zeros(n, bool))
         tracked = pixels.copy()
+        found = seen.copy()
         if previous is not None and previous.status is not DetectionStatus.UNMATCHED:
-            tracked[~seen] = previous.tracked[~seen]
+            shift = (np.median(pixels[seen] - previous.tracked[seen], axis=0)
+                     if seen.any() else np.zeros(2))
+            tracked[~seen] = previous.tracked[~seen] + shift
         pixels, seen = self._apply_faults(pixels, seen, rng)
         pixels[~seen] = np.nan
         status = DetectionStatus.OK if seen.all() else DetectionStatus.LOST
-        return Detection(pixels, seen, status, tracked, len(centres))
+        return Detection(pixels, seen, status, tracked, len(centres), found)
 
     def candidates(self, image: np.ndarray) -> np.ndarray:
         """Sub-pixel centres (m, 2) of every dark, round blob fully inside the image."""
@@ -302,7 +314,12 @@ class DotExtractor:
         scale = math.sqrt(abs(np.linalg.det(A)))
         return float(np.sqrt((r**2).sum(1).mean())) / (scale * self._ref_rms)
 
-    def _track(self, centres: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _track(
+        self, centres: np.ndarray, last: np.ndarray, was_seen: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest neighbour, one-to-one, within a gate. Points seen in the previous frame are
+        matched first; their median motion carries the lost points' last positions along before
+        those are matched (a lost point is only re-acquired near where it should be)."""
         n = self.n_points
         pixels = np.full((n, 2), np.nan)
         seen = np.zeros(n, bool)
@@ -310,19 +327,32 @@ class DotExtractor:
             return pixels, seen
         d_pts = np.linalg.norm(last[:, None] - last[None], axis=-1) + np.eye(n) * 1e9
         gate = min(self._cfg.max_gate, self._cfg.gate_fraction * float(d_pts.min()))
-        dist = np.linalg.norm(last[:, None] - centres[None], axis=-1)
-        # greedy one-to-one by increasing distance (mutual nearest neighbours within the gate)
-        used = set()
+        used: set[int] = set()
+        self._greedy(centres, last, np.flatnonzero(was_seen), gate, pixels, seen, used)
+        lost = np.flatnonzero(~was_seen)
+        if len(lost):
+            if seen.sum() >= 2:
+                shift = np.median(pixels[seen] - last[seen], axis=0)
+            else:
+                shift = np.zeros(2)
+            self._greedy(centres, last + shift, lost, 0.5 * gate, pixels, seen, used)
+        return pixels, seen
+
+    @staticmethod
+    def _greedy(centres, predicted, idx, gate, pixels, seen, used) -> None:
+        if len(idx) == 0:
+            return
+        dist = np.linalg.norm(predicted[idx][:, None] - centres[None], axis=-1)
         for flat in np.argsort(dist, axis=None):
-            i, j = divmod(int(flat), len(centres))
-            if dist[i, j] > gate:
+            k, j = divmod(int(flat), len(centres))
+            if dist[k, j] > gate:
                 break
+            i = idx[k]
             if seen[i] or j in used:
                 continue
             pixels[i] = centres[j]
             seen[i] = True
             used.add(j)
-        return pixels, seen
 
     def _apply_faults(self, pixels, seen, rng):
         f = self._faults

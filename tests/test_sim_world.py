@@ -24,8 +24,8 @@ from sim.scene import (
     default_T_world_target,
 )
 from sim.targets import (
-    Target,
     T_target_cam_facing,
+    Target,
     default_posts_target,
     default_texture_path,
     planar_dot_target,
