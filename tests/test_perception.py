@@ -137,11 +137,15 @@ def test_partly_out_of_view_is_lost_not_reordered(planar):
         # a seen point is the right point; a point not fully in the image is never "seen"
         assert np.abs(det.pixels[seen] - proj.pixels[seen]).max(initial=0) < 0.5
         assert not np.any(seen & ~proj.in_view)
+        r_px = planar.K[0, 0] * planar.config.target.radii / proj.depths
+        u, v = proj.pixels.T
+        comfortable = (u - r_px > 10) & (u + r_px < 629) & (v - r_px > 10) & (v + r_px < 469)
         if not proj.in_view.all():
             assert np.isnan(det.pixels[~seen]).all()
             if det.status is DetectionStatus.UNMATCHED:  # < 3 points left: gives up, explicitly
-                assert proj.in_view.sum() < 3
+                assert comfortable.sum() < 3
                 break
+            assert seen[comfortable].all()  # points well inside are not lost needlessly
             assert det.status is DetectionStatus.LOST and 0 < seen.sum() < 6
             lost_seen = True
     assert lost_seen
