@@ -1,0 +1,140 @@
+"""Shared settings and helpers of the paper-reproduction scenarios (section IV of the paper).
+
+Free-camera settings (the paper gives neither λ nor the iteration period):
+  * λ = 5 s⁻¹ and Δt = 0.04 s (a 25 Hz camera), so λΔt = 0.2 per iteration: near s* the
+    discrete loop is e_{k+1} = (I + λΔt Q) e_k; the eigenvalues −1 of Q shrink the error by
+    20 % per iteration and a positive eigenvalue λ+ grows it by ≈ λΔt·λ+ per iteration, so the
+    divergence time scales as 1/(λΔt λ+).
+  * initial displacement (paper, section IV-C): t = (−1, −1, −1) mm, θu = (0.48°, 0.96°, 1.44°)
+    (the extracted text reads "t = − 0,001 0,001 0,001 meters": the sign pattern is lost;
+    we take all three components at −1 mm).
+  * pixel noise σ = 1 px, seeded, for the Fig. 4 runs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from controllers.outcome import OutcomeCriteria
+from controllers.paper import PaperLayout
+from sim.free_camera import FreeCameraConfig, FreeCameraRun, FreeCameraScene, initial_pose
+
+LAM = 5.0
+DT = 0.04
+T_INIT = np.array([-1e-3, -1e-3, -1e-3])
+R_INIT_DEG = np.array([0.48, 0.96, 1.44])
+NOISE_PX = 1.0
+MAX_ITERATIONS = 3000
+#: departure: the first iteration with ‖t‖ > DEPARTURE_FACTOR · ‖t_0‖ (a pose-based onset of
+#: divergence, usable with noise where the feature error never settles)
+DEPARTURE_FACTOR = 10.0
+
+
+def criteria(max_iterations: int = MAX_ITERATIONS) -> OutcomeCriteria:
+    """The outcome criteria of the free-camera scenarios (documented in controllers.outcome)."""
+    return OutcomeCriteria(
+        feature_tol_px=0.5,
+        translation_tol=1e-4,
+        rotation_tol=math.radians(0.01),
+        dwell=10,
+        twist_dead=1e-6,
+        divergence_factor=50.0,
+        divergence_floor_px=50.0,
+        max_translation=0.5,
+        min_depth=0.05,
+        max_iterations=max_iterations,
+    )
+
+
+def config(noise_px: float = 0.0, seed: int = 0, max_iterations: int = MAX_ITERATIONS):
+    return FreeCameraConfig(
+        lam=LAM, dt=DT, noise_px=noise_px, seed=seed, criteria=criteria(max_iterations)
+    )
+
+
+def initial_camera_pose() -> np.ndarray:
+    return initial_pose(T_INIT, np.radians(R_INIT_DEG))
+
+
+def scene(layout: PaperLayout, case: str, intrinsics_hat=None) -> FreeCameraScene:
+    c = layout.case(case)
+    w, h, _ = layout.image
+    return FreeCameraScene(
+        c.points_camera(layout.s_star), c.z_hat, layout.intrinsics, w, h, intrinsics_hat
+    )
+
+
+def departure_iteration(run: FreeCameraRun, factor: float = DEPARTURE_FACTOR) -> int | None:
+    tn = np.linalg.norm(run.translation, axis=1)
+    idx = np.flatnonzero(tn > factor * tn[0])
+    return None if idx.size == 0 else int(idx[0])
+
+
+def write_json(path: Path, data) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1, default=_default) + "\n")
+
+
+def _default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serializable: {type(o)}")
+
+
+def log_run_rrd(run: FreeCameraRun, path: Path, name: str) -> None:
+    """Write a run as a Rerun recording: scalars under free_camera/<name>/… per iteration."""
+    import rerun as rr
+
+    rec = rr.RecordingStream(f"ibvs_free_camera_{name}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec.save(str(path))
+    ks = np.arange(run.iterations)
+    idx = [rr.TimeColumn("iteration", sequence=ks)]
+    base = f"free_camera/{name}"
+    series = {
+        "velocity/nu_x": run.v[:, 0],
+        "velocity/nu_y": run.v[:, 1],
+        "velocity/nu_z": run.v[:, 2],
+        "velocity/omega_x": run.v[:, 3],
+        "velocity/omega_y": run.v[:, 4],
+        "velocity/omega_z": run.v[:, 5],
+        "error/translation/x": run.translation[:, 0],
+        "error/translation/y": run.translation[:, 1],
+        "error/translation/z": run.translation[:, 2],
+        "error/rotation/ux_theta": run.thetau[:, 0],
+        "error/rotation/uy_theta": run.thetau[:, 1],
+        "error/rotation/uz_theta": run.thetau[:, 2],
+        "error/features_px": run.feature_error_px,
+        "error/task_norm": np.linalg.norm(run.e, axis=1),
+        "min_depth": run.min_depth,
+    }
+    for i in range(run.e.shape[1]):
+        series[f"task/e_{i}"] = run.e[:, i]
+    for key, vals in series.items():
+        rec.send_columns(f"{base}/{key}", indexes=idx, columns=rr.Scalars.columns(scalars=vals))
+    rec.flush()
+
+
+def plot_run(ax_row, run: FreeCameraRun, title: str) -> None:
+    """Four panels like the paper's Figs. 3–4: ν (mm/s), ω (deg/s), t (mm), θu (deg)."""
+    ks = np.arange(run.iterations)
+    panels = [
+        (1e3 * run.v[:, :3], ["ν_x", "ν_y", "ν_z"], "translation velocity (mm/s)"),
+        (np.degrees(run.v[:, 3:]), ["ω_x", "ω_y", "ω_z"], "rotation velocity (deg/s)"),
+        (1e3 * run.translation, ["t_x", "t_y", "t_z"], "translation error (mm)"),
+        (np.degrees(run.thetau), ["u_xθ", "u_yθ", "u_zθ"], "rotation error (deg)"),
+    ]
+    for ax, (data, labels, ylabel) in zip(ax_row, panels):
+        for j in range(3):
+            ax.plot(ks, data[:, j], label=labels[j], lw=1)
+        ax.set_xlabel("iterations number")
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    ax_row[0].set_title(title, fontsize=9, loc="left")
