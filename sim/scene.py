@@ -201,7 +201,7 @@ def _add_lab(spec: mujoco.MjSpec, target_xy: np.ndarray) -> None:
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
                      rgb1=[0.32, 0.34, 0.36], rgb2=[0.38, 0.40, 0.42])
     floor = _material(spec, "floor", (1, 1, 1, 1), texture="floor_tex", texrepeat=(6, 6),
-                      texuniform=True, reflectance=0.05)
+                      texuniform=True, reflectance=0.0)
     spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=256,
                      rgb1=[0.75, 0.78, 0.82], rgb2=[0.35, 0.38, 0.42])
@@ -229,7 +229,7 @@ def _add_lab(spec: mujoco.MjSpec, target_xy: np.ndarray) -> None:
     table("robot_table", 0.05, 0.0, 0.40, 0.35)
     table("target_table", float(target_xy[0]), float(target_xy[1]), 0.35, 0.45)
     light = wb.add_light(name="ceiling", pos=[0.8, -0.6, 2.2], dir=[0.0, 0.2, -1.0])
-    light.castshadow = True
+    light.castshadow = False  # shadows cost ~40 ms/frame on llvmpipe: overview only
     light.diffuse = [0.55, 0.55, 0.55]
     light.specular = [0.1, 0.1, 0.1]
     fill = wb.add_light(name="fill", pos=[-0.5, 0.5, 1.8], dir=[0.6, -0.2, -0.6])
@@ -331,7 +331,9 @@ def build_spec(
     _add_overview_camera(spec, T_world_target[:3, 3])
     spec.visual.global_.offwidth = max(camera.width, overview_size[0])
     spec.visual.global_.offheight = max(camera.height, overview_size[1])
-    spec.visual.quality.offsamples = 4
+    # No multisampling for the wrist camera (4× MSAA costs ~20 ms/frame on llvmpipe; the
+    # texture's mipmapped filtering already anti-aliases the dots). Overview renders add it.
+    spec.visual.quality.offsamples = 0
     spec.visual.quality.shadowsize = 2048
     spec.visual.headlight.ambient = [0.25, 0.25, 0.25]
     spec.visual.headlight.diffuse = [0.25, 0.25, 0.25]

@@ -135,7 +135,7 @@ class World:
         self._hand_id = m.body(HAND_LINK).id
         self._n_sub = round(config.control_period / config.timestep)
         self._intrinsics = config.camera.intrinsics
-        self._renderers: dict[tuple[int, int, bool], mujoco.Renderer] = {}
+        self._renderers: dict[tuple[int, int, bool, bool], mujoco.Renderer] = {}
         self._rng = np.random.default_rng(config.seed)
         self.reset()
 
@@ -279,11 +279,19 @@ class World:
         return Projection(pixels=_ro(uv), depths=_ro(Z), points_cam=_ro(P), in_view=in_view)
 
     # --- rendering -----------------------------------------------------------------------
-    def _renderer(self, width: int, height: int, depth: bool) -> mujoco.Renderer:
-        key = (width, height, depth)
+    def _renderer(
+        self, width: int, height: int, depth: bool, pretty: bool = False
+    ) -> mujoco.Renderer:
+        key = (width, height, depth, pretty)
         r = self._renderers.get(key)
         if r is None:
-            r = _make_renderer(self._model, width, height)
+            q = self._model.vis.quality
+            samples = q.offsamples
+            q.offsamples = 4 if pretty else samples
+            try:
+                r = _make_renderer(self._model, width, height)
+            finally:
+                q.offsamples = samples
             if depth:
                 r.enable_depth_rendering()
             self._renderers[key] = r
@@ -308,9 +316,15 @@ class World:
         gw, gh = self._model.vis.global_.offwidth, self._model.vis.global_.offheight
         if width > gw or height > gh:
             raise InvalidInputError(f"overview size must be <= {gw}x{gh}")
-        r = self._renderer(width, height, False)
-        r.update_scene(self._data, camera=OVERVIEW_CAMERA)
-        return r.render()
+        r = self._renderer(width, height, False, pretty=True)
+        m = self._model
+        light = m.light("ceiling").id
+        m.light_castshadow[light] = 1  # shadows for the overview only (slow on llvmpipe)
+        try:
+            r.update_scene(self._data, camera=OVERVIEW_CAMERA)
+            return r.render()
+        finally:
+            m.light_castshadow[light] = 0
 
     def close(self) -> None:
         for r in self._renderers.values():
