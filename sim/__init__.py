@@ -15,5 +15,15 @@ any ``sim`` module); a user's own setting wins.
 """
 
 import os
+import sys
 
+if "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ:  # pragma: no cover
+    import warnings
+
+    warnings.warn(
+        "mujoco was imported before sim: its GL backend is already chosen (GLFW, which needs a "
+        "display). Import sim first, or set MUJOCO_GL=egl in the environment.",
+        RuntimeWarning,
+        stacklevel=2,
+    )
 os.environ.setdefault("MUJOCO_GL", "egl")

@@ -6,13 +6,13 @@ import subprocess
 import sys
 import textwrap
 
-import mujoco
 import numpy as np
 import pytest
 
 from controllers.camera import Intrinsics
 from controllers.errors import ConfigurationError, InvalidInputError, RenderingUnavailableError
 from sim import world as world_mod
+from sim._mujoco import mujoco  # never `import mujoco` before sim (MUJOCO_GL)
 from sim.geometry import inverse
 from sim.ik import camera_pose, solve_camera_ik
 from sim.robot_description import ARM_JOINT_NAMES
