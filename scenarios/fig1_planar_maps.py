@@ -1,0 +1,159 @@
+"""Fig. 1 of the paper: stability regions over the estimated plane normal n̂(θ̂, φ̂).
+
+Image 500×500 px with K = [[500, 0, 250], [0, 500, 250], [0, 0, 1]] (the paper gives no
+intrinsics: a 53° field of view, chosen). True plane n = n(0, π/6) ≈ (0.5, 0, 0.866), d = 1 m.
+Layouts (pixels, chosen to resemble the numbering visible in the extracted figure ticks):
+(a) points 1–3 (a triangle), (c) + point 4 inside the triangle, (e) + points 5–8,
+(g) + points 9–16 spread over the image. Grid: θ̂, φ̂ ∈ [−90°, 90°] at ``--step`` degrees.
+
+    uv run scenarios/fig1_planar_maps.py --out out/fig1
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from controllers.depth import plane_normal
+from controllers.maps import STABLE, UNSTABLE, cell_of, map_fractions, planar_stability_map
+from scenarios import paper_common as pc
+
+K500 = np.array([[500.0, 0.0, 250.0], [0.0, 500.0, 250.0], [0.0, 0.0, 1.0]])
+N_TRUE = plane_normal(0.0, math.pi / 6)
+D_TRUE = 1.0
+POINTS = np.array(
+    [
+        [120, 100],  # 1
+        [380, 150],  # 2
+        [220, 260],  # 3
+        [240, 170],  # 4 (inside triangle 1-2-3)
+        [330, 230],  # 5
+        [420, 50],  # 6
+        [330, 450],  # 7
+        [80, 380],  # 8
+        [60, 440],  # 9
+        [450, 380],  # 10
+        [300, 180],  # 11
+        [150, 180],  # 12
+        [440, 260],  # 13
+        [200, 330],  # 14
+        [320, 320],  # 15
+        [40, 220],  # 16
+    ],
+    dtype=float,
+)
+LAYOUTS = {"a_3": 3, "c_4": 4, "e_8": 8, "g_16": 16}
+
+
+def grids(step_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    g = np.radians(np.arange(-90.0, 90.0 + 1e-9, step_deg))
+    return g, g
+
+
+def run_all(step_deg: float = 0.5) -> dict:
+    th, ph = grids(step_deg)
+    maps, out = {}, {"grid_step_deg": step_deg, "K": K500, "n_true": N_TRUE, "layouts": {}}
+    for name, k in LAYOUTS.items():
+        t = time.perf_counter()
+        g = planar_stability_map(POINTS[:k], K500, N_TRUE, D_TRUE, th, ph)
+        el = time.perf_counter() - t
+        maps[name] = g
+        i0, j0 = cell_of(th, ph, 0.0, 0.0)  # n̂ = (0, 0, 1): φ̂ = 0
+        it, jt = cell_of(th, ph, 0.0, math.pi / 6)
+        out["layouts"][name] = {
+            "points": POINTS[:k],
+            **map_fractions(g),
+            "fronto_parallel_guess": "stable" if g[i0, j0] == STABLE else "unstable",
+            "true_normal_cell": int(g[it, jt]),
+            "seconds": el,
+        }
+    L = out["layouts"]
+    diff = float(np.mean(maps["a_3"] != maps["c_4"]))
+    out["claims"] = {
+        "interior_point_changes_little": {
+            "cells_changed_fraction": diff,
+            "holds": diff < 0.05,
+        },
+        "eight_points_shrink_stable": {
+            "stable_4": L["c_4"]["stable"],
+            "stable_8": L["e_8"]["stable"],
+            "holds": L["e_8"]["stable"] < L["c_4"]["stable"],
+        },
+        "fronto_parallel_unstable_8": {
+            "value": L["e_8"]["fronto_parallel_guess"],
+            "holds": L["e_8"]["fronto_parallel_guess"] == "unstable",
+        },
+        "sixteen_points_enlarge_but_red_remains": {
+            "stable_16": L["g_16"]["stable"],
+            "unstable_16": L["g_16"]["unstable"],
+            "holds": L["g_16"]["stable"] > L["e_8"]["stable"] and L["g_16"]["unstable"] > 0.01,
+        },
+    }
+    out["_maps"] = maps
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/fig1"))
+    ap.add_argument("--step", type=float, default=0.5, help="grid step (degrees)")
+    args = ap.parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+
+    res = run_all(args.step)
+    maps = res.pop("_maps")
+    cmap = ListedColormap(["#2ca02c", "#d62728", "#1f77b4"])
+    fig, axes = plt.subplots(4, 2, figsize=(9, 18))
+    for row, (name, k) in enumerate(LAYOUTS.items()):
+        ax = axes[row, 0]
+        P = POINTS[:k]
+        ax.scatter(P[:, 0], P[:, 1], c="k", s=12)
+        for i, (u, v) in enumerate(P):
+            ax.annotate(str(i + 1), (u, v), textcoords="offset points", xytext=(4, 4))
+        ax.set_xlim(0, 500)
+        ax.set_ylim(500, 0)
+        ax.set_aspect("equal")
+        ax.set_title(f"({name[0]}) {k} image points")
+        ax = axes[row, 1]
+        ax.imshow(
+            maps[name],
+            cmap=cmap,
+            vmin=0,
+            vmax=2,
+            origin="lower",
+            extent=(-90, 90, -90, 90),
+            interpolation="nearest",
+        )
+        ax.plot([30], [0], "k+", ms=12, mew=2)
+        f = res["layouts"][name]
+        ax.set_title(
+            f"stable {100 * f['stable']:.1f} %, unstable {100 * f['unstable']:.1f} %, "
+            f"discarded {100 * f['discarded']:.1f} %",
+            fontsize=8,
+        )
+        ax.set_xlabel("φ̂ (deg)")
+        ax.set_ylabel("θ̂ (deg)")
+    fig.tight_layout()
+    args.out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out / "fig1_planar_maps.png", dpi=80)
+    pc.write_json(args.out / "fig1_planar_maps.json", res)
+    for name, f in res["layouts"].items():
+        print(
+            f"{name}: stable {f['stable']:.3f} unstable {f['unstable']:.3f} discarded "
+            f"{f['discarded']:.3f}, n̂=(0,0,1) {f['fronto_parallel_guess']}, {f['seconds']:.2f} s"
+        )
+    print("claims:", res["claims"])
+    _ = UNSTABLE
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
