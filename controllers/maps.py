@@ -61,9 +61,35 @@ def planar_stability_map(pixels, K, n, d, theta_hat, phi_hat, d_hat=None) -> np.
     valid = np.all(z_hat > 0, axis=-1) & np.all(np.isfinite(z_hat), axis=-1)
     out = np.full(valid.shape, DISCARDED, dtype=np.int8)
     if valid.any():
-        stable = routh_hurwitz_stable(q11_matrix(s, z, z_hat[valid]))
+        stable = routh_hurwitz_stable(_q11_normal_equations(s, z, z_hat[valid]))
         out[valid] = np.where(stable, STABLE, UNSTABLE)
     return out
+
+
+def _q11_normal_equations(s: np.ndarray, z: np.ndarray, z_hat: np.ndarray) -> np.ndarray:
+    """Q11 = −Â^\\ A(z, s) (section III-A) for many ẑ (N, n) at once, via the normal equations
+    L̂⁺ = (L̂ᵀL̂)⁻¹L̂ᵀ with L̂ = [D(ẑ)C  B]: the per-point products CᵢᵀCᵢ, CᵢᵀBᵢ, BᵢᵀBᵢ are
+    precomputed, so each cell costs a weighted sum and one 6×6 solve (same values as
+    stability.q11_matrix, which uses an SVD per cell; tested cell for cell)."""
+    from controllers.interaction import B_matrix, C_matrix
+
+    n = s.shape[0]
+    C = C_matrix(s).reshape(n, 2, 3)
+    B = B_matrix(s).reshape(n, 2, 3)
+    CC = np.einsum("nki,nkj->nij", C, C)
+    CB = np.einsum("nki,nkj->nij", C, B)
+    BB = np.einsum("nki,nkj->ij", B, B)
+    w = 1.0 / z_hat  # (N, n)
+    iz = 1.0 / z
+    M = np.empty((w.shape[0], 6, 6))
+    M[:, :3, :3] = np.einsum("bn,nij->bij", w * w, CC)
+    M[:, :3, 3:] = np.einsum("bn,nij->bij", w, CB)
+    M[:, 3:, :3] = np.swapaxes(M[:, :3, 3:], 1, 2)
+    M[:, 3:, 3:] = BB
+    R = np.empty((w.shape[0], 6, 3))
+    R[:, :3] = np.einsum("bn,nij->bij", w * iz, CC)
+    R[:, 3:] = np.einsum("n,nji->ij", iz, CB)
+    return -np.linalg.solve(M, R)[:, :3]
 
 
 def planar_stability_map_loop(pixels, K, n, d, theta_hat, phi_hat) -> np.ndarray:

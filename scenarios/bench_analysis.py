@@ -1,0 +1,112 @@
+"""Benchmark of the analysis and the free camera (prints; not a test).
+
+1. 16-point Fig. 1 map at 0.5° (361×361): vectorized planar_stability_map vs the per-cell
+   eigenvalue loop, timed on a random subsample of ``--loop-cells`` cells and extrapolated to
+   the full grid (said so in the output).
+2. Free-camera cost per iteration (6 points, the paper's stable case, noise-free and σ = 1 px).
+3. Batch throughput of simulate_batch (run-iterations per second).
+
+    uv run scenarios/bench_analysis.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from controllers.maps import planar_stability_map, planar_stability_map_loop
+from controllers.paper import load_paper_layout
+from scenarios import fig1_planar_maps as f1
+from scenarios import paper_common as pc
+from sim.free_camera import simulate, simulate_batch
+
+
+def run_all(loop_cells: int = 2000, seed: int = 0) -> dict:
+    th, ph = f1.grids(0.5)
+    P = f1.POINTS[:16]
+    t = time.perf_counter()
+    planar_stability_map(P, f1.K500, f1.N_TRUE, f1.D_TRUE, th, ph)
+    t_vec = time.perf_counter() - t
+    rng = np.random.default_rng(seed)
+    ii = rng.integers(0, th.size, loop_cells)
+    jj = rng.integers(0, ph.size, loop_cells)
+    t = time.perf_counter()
+    for i, j in zip(ii, jj):
+        planar_stability_map_loop(P, f1.K500, f1.N_TRUE, f1.D_TRUE, th[i : i + 1], ph[j : j + 1])
+    t_loop_sample = time.perf_counter() - t
+    t_loop = t_loop_sample / loop_cells * th.size * ph.size
+    layout = load_paper_layout()
+    sc = pc.scene(layout, "stable")
+    T0 = pc.initial_camera_pose()
+    per_it = {}
+    for noise in (0.0, 1.0):
+        cfg = pc.config(noise, seed=1, max_iterations=2000)
+        best = np.inf
+        for _ in range(3):
+            t = time.perf_counter()
+            run = simulate(sc, T0, cfg)
+            best = min(best, (time.perf_counter() - t) / run.iterations)
+        per_it["noise" if noise else "clean"] = {"us": 1e6 * best, "iterations": run.iterations}
+    B, N = 256, 500
+    t = time.perf_counter()
+    res = simulate_batch(
+        sc.points,
+        np.tile(sc.z_hat_star, (B, 1)) * (1 + rng.uniform(-0.05, 0.05, (B, 6))),
+        T0,
+        sc.intrinsics,
+        sc.width,
+        sc.height,
+        pc.config(0.0, max_iterations=N),
+        check_every=N,
+    )
+    t_b = time.perf_counter() - t
+    n_it = int(np.sum(np.isfinite(res.feature_error_px)))
+    return {
+        "map_cells": int(th.size * ph.size),
+        "map_vectorized_s": t_vec,
+        "map_loop_sampled_cells": loop_cells,
+        "map_loop_sample_s": t_loop_sample,
+        "map_loop_extrapolated_s": t_loop,
+        "map_speedup": t_loop / t_vec,
+        "free_camera_us_per_iteration": per_it,
+        "batch_runs": B,
+        "batch_iterations": N,
+        "batch_s": t_b,
+        "batch_run_iterations_per_s": n_it / t_b,
+        "batch_us_per_run_iteration": 1e6 * t_b / n_it,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/bench"))
+    ap.add_argument("--loop-cells", type=int, default=2000)
+    args = ap.parse_args(argv)
+    r = run_all(args.loop_cells)
+    print(
+        f"16-point map 361×361 ({r['map_cells']} cells): vectorized {r['map_vectorized_s']:.2f} s"
+        f" | per-cell loop {r['map_loop_extrapolated_s']:.1f} s (extrapolated from "
+        f"{r['map_loop_sampled_cells']} random cells, {r['map_loop_sample_s']:.2f} s)"
+        f" | speed-up {r['map_speedup']:.0f}×"
+    )
+    fc = r["free_camera_us_per_iteration"]
+    print(
+        f"free camera, 6 points: {fc['clean']['us']:.1f} µs/iteration noise-free, "
+        f"{fc['noise']['us']:.1f} µs/iteration with σ = 1 px"
+    )
+    print(
+        f"batch: {r['batch_runs']} runs × {r['batch_iterations']} iterations in "
+        f"{r['batch_s']:.2f} s = {r['batch_run_iterations_per_s']:.0f} run-iterations/s "
+        f"({r['batch_us_per_run_iteration']:.2f} µs per run-iteration)"
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench_analysis.json").write_text(json.dumps(r, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
