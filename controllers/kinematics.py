@@ -332,6 +332,20 @@ class PandaKinematics:
         """T_world_hand (4×4, m): pose of the hand link in the world at ``q`` (rad)."""
         return self.camera_pose(q) @ np.linalg.inv(self.T_hand_cam)
 
+    def link_poses(self, q: np.ndarray, links: Sequence[str]) -> dict[str, np.ndarray]:
+        """T_world_link (4×4, m) of the named URDF links at ``q`` (for drawing the robot)."""
+        qp = self._to_pin(self._check_q(q))
+        pin.framesForwardKinematics(self._model, self._data, qp)
+        out = {}
+        for name in links:
+            if not self._model.existFrame(name):
+                raise ConfigurationError(f"no link {name!r} in the model")
+            M = self._data.oMf[self._model.getFrameId(name)]
+            if self._T_world_base_se3 is not None:
+                M = self._T_world_base_se3 * M
+            out[name] = np.array(M.homogeneous)
+        return out
+
     def camera_jacobian(self, q: np.ndarray) -> np.ndarray:
         """6×7 Jacobian of the camera in its own optical frame (Pinocchio LOCAL).
 

@@ -63,7 +63,9 @@ def robot_mesh_parts(urdf_path: Path, package_dir: Path) -> tuple[MeshPart, ...]
     import pinocchio as pin
 
     model = pin.buildModelFromUrdf(str(urdf_path))
-    geom = pin.buildGeomFromUrdf(model, str(urdf_path), pin.GeometryType.COLLISION, package_dir)
+    geom = pin.buildGeomFromUrdf(
+        model, str(urdf_path), pin.GeometryType.COLLISION, package_dirs=[str(package_dir)]
+    )
     parts = []
     for obj in geom.geometryObjects:
         link = model.frames[obj.parentFrame].name
@@ -160,6 +162,7 @@ class RunRecorder:
         eigenvalues: np.ndarray | None = None,
         summary_text: str = "",
         jpeg_quality: int = 75,
+        recording_name: str | None = None,
     ) -> None:
         path = Path(path)
         if path.suffix != ".rrd":
@@ -169,12 +172,14 @@ class RunRecorder:
         self._joint_names = tuple(joint_names)
         self._n = len(s_star_pixels)
         self._jpeg = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
+        self.mesh_parts = tuple(mesh_parts)
         self._links = sorted({p.link for p in mesh_parts})
         self._eig = None if eigenvalues is None else np.asarray(eigenvalues).real.copy()
         self._trail: list[np.ndarray] = []
         self._buf = _new_buffer()
         self._rec = rr.RecordingStream(app_id)
         self._rec.save(str(path), default_blueprint=blueprint(self._joint_names))
+        self._rec.send_recording_name(recording_name or path.stem)
         self._log_static(K, width, height, s_star_pixels, target_points_world, mesh_parts)
         self.set_summary(summary_text)
         self._queue: queue.Queue[StepLog | None] = queue.Queue(maxsize=64)

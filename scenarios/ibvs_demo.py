@@ -1,0 +1,13 @@
+"""A normal IBVS demo from a large displacement: exact and constant depths with the DESIRED,
+CURRENT and MEAN interaction matrices.
+
+Usage: uv run scenarios/ibvs_demo.py [--out DIR] [--steps N] [--seed S]
+       [--ideal-features] [--noise σ] [--no-record] [--only NAME]
+Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
+"""
+
+from scenarios.robot_cases import ibvs_demo
+from scenarios.runner import main
+
+if __name__ == "__main__":
+    raise SystemExit(main(ibvs_demo, __doc__.split("\n\n")[0]))

@@ -1,0 +1,174 @@
+"""The eye-in-hand closed loop: outcomes asserted against the analysis' prediction.
+
+Most runs use ideal features (exact projection, no rendering) — the claims are about the
+control loop and the robot, not the camera; one run has rendering + OpenCV in the loop.
+"""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from controllers.outcome import Outcome
+from scenarios.recording import entity_paths
+from scenarios.robot_cases import (
+    ibvs_demo,
+    paper_stable,
+    paper_stable_intrinsics,
+    paper_unstable,
+    paper_unstable_noise,
+    planar_normals,
+)
+from scenarios.runner import RunOptions, observed_stable, run
+
+
+def ideal(tmp_path, **kw):
+    return RunOptions(out=tmp_path, ideal_features=True, record=False, quiet=True, **kw)
+
+
+@pytest.fixture(scope="module")
+def unstable_run(tmp_path_factory):
+    return run(paper_unstable()[0], ideal(tmp_path_factory.mktemp("unstable")))
+
+
+def test_paper_stable_case_converges_as_predicted(tmp_path):
+    res = run(paper_stable()[0], ideal(tmp_path))
+    assert res.prediction.stable and res.prediction.sufficient.holds
+    assert res.outcome is Outcome.CONVERGED
+    fe = res.trace.feature_error_px
+    assert len(fe) == paper_stable()[0].steps  # convergence held over the whole horizon
+    assert fe[-1] < 1e-3 < fe[0]
+    assert res.summary["prediction_agrees"] is True
+    assert res.summary["final_translation_error_mm"] < 1e-3
+
+
+def test_paper_unstable_case_diverges_after_a_slow_start(unstable_run):
+    res = unstable_run
+    assert not res.prediction.stable and res.prediction.n_unstable == 1
+    assert not res.prediction.sufficient.holds
+    assert res.outcome in (Outcome.DIVERGED, Outcome.LOCAL_MINIMUM)
+    assert observed_stable(res.outcome) is False and res.summary["prediction_agrees"] is True
+    fe = res.trace.feature_error_px
+    t = np.linalg.norm(res.trace.translation_error, axis=1)
+    # at iteration 100 it still looks converged...
+    assert fe[100] < 0.01 and t[100] < 2e-4
+    # ...then the unstable mode takes over
+    assert fe[-1] > 1000 * fe[100]
+    assert t[-1] > 0.1
+    assert res.summary["departure_iteration"] > 300
+
+
+def test_noise_makes_the_unstable_case_leave_sooner(unstable_run, tmp_path):
+    noisy = run(paper_unstable_noise()[0], ideal(tmp_path, seed=3))
+    assert not noisy.prediction.stable
+    assert observed_stable(noisy.outcome) is False
+    assert noisy.summary["departure_iteration"] < unstable_run.summary["departure_iteration"]
+
+
+def test_intrinsics_error_case_matches_its_prediction(tmp_path):
+    res = run(paper_stable_intrinsics()[0], ideal(tmp_path))
+    assert not res.prediction.intrinsics_known and res.prediction.sufficient is None
+    assert observed_stable(res.outcome) == res.prediction.stable
+
+
+@pytest.mark.parametrize("scenario", planar_normals(), ids=lambda s: s.name)
+def test_planar_normal_cases_match_the_map(scenario, tmp_path):
+    res = run(scenario, ideal(tmp_path))
+    assert res.prediction.stable == (scenario.name == "planar_green")
+    assert observed_stable(res.outcome) == res.prediction.stable
+    assert res.summary["prediction_agrees"] is True
+
+
+@pytest.mark.parametrize("index", [0, 4], ids=["exact_desired", "constant_current"])
+def test_ibvs_demo_converges_from_a_large_displacement(index, tmp_path):
+    scn = ibvs_demo()[index]
+    res = run(scn, ideal(tmp_path))
+    assert res.outcome is Outcome.CONVERGED
+    assert res.trace.feature_error_px[0] > 100.0
+    assert res.summary["final_translation_error_mm"] < 0.5
+
+
+def test_deterministic_under_a_seed(tmp_path):
+    scn = dataclasses.replace(paper_unstable_noise()[0], steps=120)
+    a = run(scn, ideal(tmp_path, seed=5))
+    b = run(scn, ideal(tmp_path, seed=5))
+    c = run(scn, ideal(tmp_path, seed=6))
+    np.testing.assert_array_equal(a.trace.twist, b.trace.twist)
+    assert not np.array_equal(a.trace.twist, c.trace.twist)
+
+
+@pytest.mark.render
+def test_rendered_features_in_the_loop_and_recording(tmp_path):
+    """Render + OpenCV in the loop; the .rrd reads back with Rerun's reader; JSON summary."""
+    scn = dataclasses.replace(paper_stable()[0], steps=150)
+    res = run(scn, RunOptions(out=tmp_path, ideal_features=False, record=True, quiet=True))
+    # converged to the noise floor of detection (see rendered_tolerance), and bounded
+    assert res.outcome is Outcome.CONVERGED
+    assert np.all(res.trace.feature_error_px[60:] < 1.5)
+    assert np.all(np.linalg.norm(res.trace.translation_error[60:], axis=1) < 3e-3)
+    paths = entity_paths(res.rrd_path)
+    for expected in (
+        "/world/camera",
+        "/world/camera/image",
+        "/world/camera/image/rgb",
+        "/world/camera/image/current",
+        "/world/camera/image/desired",
+        "/world/camera/image/trails",
+        "/world/target/points",
+        "/world/robot/panda_link3",
+        "/plots/feature_error/norm",
+        "/plots/feature_error/points",
+        "/plots/twist",
+        "/plots/joint_velocity",
+        "/plots/pose_error/translation",
+        "/plots/pose_error/rotation",
+        "/plots/prediction",
+        "/summary",
+    ):
+        assert expected in paths, (expected, sorted(paths))
+    summary = json.loads(res.json_path.read_text())
+    assert summary["outcome"] == "converged" and summary["prediction"]["stable"] is True
+    assert res.rrd_path.stat().st_size < 5e6
+
+
+@pytest.mark.render
+def test_rendered_demo_converges_to_half_a_pixel(tmp_path):
+    scn = ibvs_demo()[0]
+    res = run(scn, RunOptions(out=tmp_path, ideal_features=False, record=False, quiet=True))
+    assert res.outcome is Outcome.CONVERGED
+    assert res.trace.feature_error_px[-1] < 0.5 and res.trace.feature_error_px[0] > 100
+
+
+def test_interrupted_run_still_writes_its_files(tmp_path, monkeypatch):
+    import sim.world
+
+    calls = {"n": 0}
+    real_step = sim.world.World.step
+
+    def step(self, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 30:
+            raise KeyboardInterrupt
+        return real_step(self, *a, **kw)
+
+    monkeypatch.setattr(sim.world.World, "step", step)
+    scn = dataclasses.replace(paper_unstable()[0], steps=200)
+    with pytest.raises(KeyboardInterrupt):
+        run(scn, RunOptions(out=tmp_path, ideal_features=True, record=True, quiet=True))
+    summary = json.loads((tmp_path / "paper_unstable.json").read_text())
+    assert summary["interrupted"] is True and summary["iterations"] == 30
+    assert "/plots/twist" in entity_paths(tmp_path / "paper_unstable.rrd")
+
+
+def test_unknown_options_are_rejected(tmp_path):
+    from controllers.errors import ConfigurationError
+
+    with pytest.raises(ConfigurationError):
+        run(paper_stable()[0], ideal(tmp_path, steps=0))
+    with pytest.raises(SystemExit):
+        from scenarios.runner import main
+
+        main(paper_stable, "x", ["--bogus"])
+    assert math.isfinite(paper_stable()[0].gain.lam)
