@@ -297,11 +297,12 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     features = _Features(world, opts.ideal_features, noise_px, rng, extractor, None)
     state = MonitorState()
     tr_fe, tr_t, tr_r, tr_v, tr_qd, tr_e = [], [], [], [], [], []
-    cost = {"observe": 0.0, "control": 0.0, "kinematics": 0.0, "physics": 0.0, "record": 0.0}
+    cost = dict.fromkeys(("render", "extract", "control", "kinematics", "physics", "record"), 0.0)
     timings["setup_s"] = time.perf_counter() - t_setup
     interrupted = False
     error_text = None
     k = 0
+    t_loop = time.perf_counter()
     try:
         for k in range(steps):
             t0 = time.perf_counter()
@@ -378,9 +379,12 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             cost["record"] += t4 - t3
             if state.outcome is not None:
                 break
-            cost["observe"] += t1 - t0
-            obs = world.step(qdot, render=not opts.ideal_features)
-            cost["physics"] += time.perf_counter() - t4
+            cost["extract"] += t1 - t0
+            world.step(qdot)
+            t5 = time.perf_counter()
+            obs = world.observe(render=not opts.ideal_features)
+            cost["physics"] += t5 - t4
+            cost["render"] += time.perf_counter() - t5
     except KeyboardInterrupt:
         interrupted = True
         error_text = "interrupted (Ctrl-C)"
@@ -389,6 +393,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
         state = finish(state, Outcome.DIVERGED, k)
     finally:
         iterations = len(tr_fe)
+        timings["loop_ms_per_step"] = 1e3 * (time.perf_counter() - t_loop) / max(iterations, 1)
         if scn.hold_convergence and state.outcome in (None, Outcome.ITERATION_CAP):
             if state.converged_run >= criteria.dwell and error_text is None and not interrupted:
                 first = iterations - state.converged_run + criteria.dwell - 1

@@ -35,6 +35,21 @@ import numpy as np
 from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
 
 
+def _median(a: np.ndarray) -> float:
+    """np.median of a 1-D array, without its per-call overhead (same value)."""
+    k = a.size // 2
+    if a.size % 2:
+        return float(np.partition(a, k)[k])
+    part = np.partition(a, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2)
+
+
+def previous_radius(previous: Detection | None, default: float = 20.0) -> float:
+    """The dot radius (px) a previous detection measured (``default`` if unknown)."""
+    r = math.nan if previous is None else previous.blob_radius_px
+    return r if math.isfinite(r) else default
+
+
 class DetectionStatus(enum.Enum):
     OK = "ok"  # every point seen, in the target's order
     LOST = "lost"  # at least one point not seen (see ``seen``); the others are in order
@@ -48,7 +63,11 @@ class Detection:
     ``pixels`` (n, 2) (u right, v down; NaN where not seen), ``seen`` (n,) bool, ``status``;
     ``tracked`` (n, 2): last known position of every point (for the tracker, not a measurement);
     ``n_candidates``: blobs that passed the filters; ``found`` (n,): found by the extractor
-    (``seen`` additionally reflects injected drops).
+    (``seen`` additionally reflects injected drops); ``blob_radius_px``: see the field.
+
+    Tracking frames are searched only in a window around the previous positions (margin: the
+    tracking gate plus three dot radii), which gives the same result as the whole image for
+    every dot within the gate, at a fraction of the cost.
     """
 
     pixels: np.ndarray
@@ -57,6 +76,8 @@ class Detection:
     tracked: np.ndarray
     n_candidates: int
     found: np.ndarray
+    #: largest equivalent radius (px) of the matched dots: sizes the next frame's search window
+    blob_radius_px: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -164,9 +185,11 @@ class DotExtractor:
         if self._faults.active and (self._faults.noise_std_px > 0
                                     or self._faults.drop_probability > 0) and rng is None:
             raise ConfigurationError("faults with noise or random drops need an rng")
-        centres = self.candidates(image)
         n = self.n_points
-        if previous is None or previous.status is DetectionStatus.UNMATCHED:
+        tracking = previous is not None and previous.status is not DetectionStatus.UNMATCHED
+        roi = self._search_window(previous) if tracking else None
+        centres, radii = self._blobs(image, roi)
+        if not tracking:
             order = self._initial_order(centres)
             if order is None:
                 nan = np.full((n, 2), np.nan)
@@ -192,22 +215,42 @@ class DotExtractor:
         pixels, seen = self._apply_faults(pixels, seen, rng)
         pixels[~seen] = np.nan
         status = DetectionStatus.OK if seen.all() else DetectionStatus.LOST
-        return Detection(pixels, seen, status, tracked, len(centres), found)
+        # any blob that passed the filters is dot-like; a larger one only widens the next window
+        radius = float(radii.max()) if len(radii) else previous_radius(previous)
+        return Detection(pixels, seen, status, tracked, len(centres), found, radius)
 
     def candidates(self, image: np.ndarray) -> np.ndarray:
         """Sub-pixel centres (m, 2) of every dark, round blob fully inside the image."""
+        return self._blobs(image, None)[0]
+
+    def _search_window(self, previous: Detection) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): the previous positions' box, grown by gate + 3 dot radii."""
+        r = previous_radius(previous)
+        margin = int(math.ceil(self._cfg.max_gate + 3.0 * r + 4.0))
+        t = previous.tracked
+        W, H = self._size
+        x0 = max(int(math.floor(np.min(t[:, 0]))) - margin, 0)
+        y0 = max(int(math.floor(np.min(t[:, 1]))) - margin, 0)
+        x1 = min(int(math.ceil(np.max(t[:, 0]))) + margin + 1, W)
+        y1 = min(int(math.ceil(np.max(t[:, 1]))) + margin + 1, H)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return (0, 0, W, H)
+        return (x0, y0, x1, y1)
+
+    def _blobs(self, image: np.ndarray, roi) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (m, 2, full-image pixels) and equivalent radii (m,) of the dots in ``roi``."""
         img = np.asarray(image)
-        if img.ndim == 3:
-            grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-        elif img.ndim == 2:
-            grey = img
-        else:
+        if img.ndim not in (2, 3):
             raise ShapeMismatchError(f"image must be (H, W, 3) or (H, W), got {img.shape}")
-        if grey.dtype != np.uint8:
-            raise InvalidInputError(f"image must be uint8, got {grey.dtype}")
-        H, W = grey.shape
+        if img.dtype != np.uint8:
+            raise InvalidInputError(f"image must be uint8, got {img.dtype}")
+        H, W = img.shape[:2]
         if (W, H) != self._size:
             raise ShapeMismatchError(f"image is {W}x{H}, extractor expects {self._size}")
+        ox, oy, x_end, y_end = (0, 0, W, H) if roi is None else roi
+        sub = img[oy:y_end, ox:x_end]
+        grey = cv2.cvtColor(sub, cv2.COLOR_RGB2GRAY) if sub.ndim == 3 else sub
+        Hs, Ws = grey.shape
         thr, binary = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
         # two-level hierarchy: outer boundaries of dark components (level 0) and their holes;
         # a dot is an outer boundary (nested inside a bright region, itself possibly a hole).
@@ -215,14 +258,18 @@ class DotExtractor:
         cfg = self._cfg
         m = cfg.border_margin
         out = []
+        radii = []
         if hierarchy is None:
-            return np.zeros((0, 2))
+            return np.zeros((0, 2)), np.zeros(0)
         for idx, c in enumerate(contours):
             if hierarchy[0, idx, 3] != -1 or len(c) < 5:
                 continue  # a hole boundary, or too small to be a dot
             x, y, w, h = cv2.boundingRect(c)
-            if x < m or y < m or x + w > W - m or y + h > H - m:
+            X, Y = x + ox, y + oy
+            if X < m or Y < m or X + w > W - m or Y + h > H - m:
                 continue  # cut by (or touching) the border: centroid would be biased
+            if x < 1 or y < 1 or x + w > Ws - 1 or y + h > Hs - 1:
+                continue  # cut by the search window (then it is outside the tracking gate)
             area = cv2.contourArea(c)
             if area < cfg.min_area or area > self._max_area:
                 continue
@@ -234,7 +281,7 @@ class DotExtractor:
                 continue
             k = max(2, round(0.35 * max(w, h)))
             x0, y0, x1, y1 = x - k, y - k, x + w + k, y + h + k
-            if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+            if x0 < 0 or y0 < 0 or x1 > Ws or y1 > Hs:
                 continue
             ring = binary[y0:y1, x0:x1]
             inner = ring[k:-k, k:-k]
@@ -244,8 +291,9 @@ class DotExtractor:
                 continue  # not a dark dot on a bright background
             centre = self._weighted_centre(grey, binary, x, y, w, h, thr)
             if centre is not None:
-                out.append(centre)
-        return np.array(out, dtype=float).reshape(-1, 2)
+                out.append(centre + (ox, oy))
+                radii.append(math.sqrt(area / math.pi))
+        return np.array(out, dtype=float).reshape(-1, 2), np.array(radii, dtype=float)
 
     # --- internals ----------------------------------------------------------------------
     @staticmethod
@@ -256,7 +304,7 @@ class DotExtractor:
         roi = grey[y0:y1, x0:x1].astype(np.float32)
         # white level: the bright pixels of the ROI (anti-aliased edge pixels weigh partially)
         bright = roi[binary[y0:y1, x0:x1] == 0]
-        white = float(np.median(bright)) if bright.size else float(thr) * 2.0
+        white = _median(bright) if bright.size else float(thr) * 2.0
         wgt = np.clip(white - roi, 0.0, None)
         mom = cv2.moments(wgt, binaryImage=False)
         if mom["m00"] <= 0:
