@@ -11,6 +11,7 @@ Bad *input* raises one of these with a specific message. A *run* that goes wrong
     │   ├── ShapeMismatchError         arrays of mismatched lengths or shapes
     │   └── DegenerateLayoutError      rank-deficient L̂ (collinear / coincident points)
     ├── ConfigurationError (also a ValueError)   unknown scenario option, bad parameter
+    │   └── IKConvergenceError          inverse kinematics could not reach a pose
     └── RenderingUnavailableError      no headless OpenGL platform
 """
 
@@ -47,6 +48,17 @@ class DegenerateLayoutError(InvalidInputError):
 
 class ConfigurationError(IBVSError, ValueError):
     """An unknown option or an out-of-range parameter of a scenario, runner or model."""
+
+
+class IKConvergenceError(ConfigurationError):
+    """Inverse kinematics did not reach the requested camera pose (unreachable, or stuck at
+    joint limits). ``residual`` is (translation m, rotation rad) of the best attempt and
+    ``q_best`` its configuration (ordered as the arm joint names)."""
+
+    def __init__(self, message: str, residual: tuple[float, float], q_best) -> None:
+        super().__init__(message)
+        self.residual = residual
+        self.q_best = q_best
 
 
 class RenderingUnavailableError(IBVSError, RuntimeError):

@@ -43,10 +43,12 @@ import pinocchio as pin
 
 from controllers.errors import (
     ConfigurationError,
+    IKConvergenceError,
     InvalidInputError,
     NonFiniteError,
     ShapeMismatchError,
 )
+from controllers.lie import as_transform
 
 __all__ = [
     "CAMERA_FRAME_NAME",
@@ -57,23 +59,11 @@ __all__ = [
     "benchmark",
     "inverse_kinematics",
     "offset_pose",
-    "pose_error",
     "twist_to_joint_velocities",
 ]
 
 #: Name of the operational frame added to the Pinocchio model for the camera optical frame.
 CAMERA_FRAME_NAME = "camera_optical"
-
-
-class IKConvergenceError(ConfigurationError):
-    """Inverse kinematics did not reach the requested camera pose (unreachable, or stuck at
-    joint limits). ``residual`` is (translation m, rotation rad) of the best attempt and
-    ``q_best`` its configuration (ordered as ``arm_joint_names``)."""
-
-    def __init__(self, message: str, residual: tuple[float, float], q_best: np.ndarray):
-        super().__init__(message)
-        self.residual = residual
-        self.q_best = q_best
 
 
 # --------------------------------------------------------------------------------------------
@@ -93,20 +83,6 @@ def _as_vector(x: object, n: int, name: str) -> np.ndarray:
         raise ShapeMismatchError(f"{name} must have shape ({n},), got {a.shape}")
     if not np.isfinite(a).all():
         raise NonFiniteError(f"{name} holds NaN or inf: {a}")
-    return a
-
-
-def _as_transform(T: object, name: str) -> np.ndarray:
-    a = np.asarray(T, dtype=float)
-    if a.shape != (4, 4):
-        raise ShapeMismatchError(f"{name} must be a 4x4 homogeneous transform, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise NonFiniteError(f"{name} holds NaN or inf")
-    R = a[:3, :3]
-    if not np.allclose(a[3], [0.0, 0.0, 0.0, 1.0], atol=1e-12):
-        raise InvalidInputError(f"{name}: last row must be (0, 0, 0, 1), got {a[3]}")
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0.0:
-        raise InvalidInputError(f"{name}: rotation block is not a proper rotation matrix")
     return a
 
 
@@ -180,8 +156,8 @@ class PandaKinematics:
                 neither arm nor locked, a locked position outside the URDF limits.
             ShapeMismatchError, NonFiniteError, InvalidInputError: a bad transform.
         """
-        T_hand_cam = _as_transform(T_hand_cam, "T_hand_cam")
-        T_wb = np.eye(4) if T_world_base is None else _as_transform(T_world_base, "T_world_base")
+        T_hand_cam = as_transform(T_hand_cam, "T_hand_cam")
+        T_wb = np.eye(4) if T_world_base is None else as_transform(T_world_base, "T_world_base")
         urdf_path = Path(urdf_path)
         if not urdf_path.is_file():
             raise ConfigurationError(f"URDF not found: {urdf_path}")
@@ -595,19 +571,13 @@ def twist_to_joint_velocities(
 # --------------------------------------------------------------------------------------------
 
 
-def pose_error(T_world_a: np.ndarray, T_world_b: np.ndarray) -> tuple[float, float]:
-    """(translation distance m, rotation angle rad) between two poses (4×4)."""
-    M = pin.SE3(np.asarray(T_world_a, dtype=float)).actInv(pin.SE3(np.asarray(T_world_b, float)))
-    return float(np.linalg.norm(M.translation)), float(np.linalg.norm(pin.log3(M.rotation)))
-
-
 def offset_pose(
     T_world_cam: np.ndarray, translation_cam: np.ndarray, theta_u_cam: np.ndarray
 ) -> np.ndarray:
     """T_world_cam · [exp(θu), t]: the pose moved by ``translation_cam`` (m, optical-frame
     axes) and rotated by the rotation vector ``theta_u_cam`` (rad, optical frame) about its own
     origin (e.g. ~1 mm / ~1° for the start of a run)."""
-    T = _as_transform(T_world_cam, "T_world_cam")
+    T = as_transform(T_world_cam, "T_world_cam")
     t = _as_vector(translation_cam, 3, "translation_cam")
     w = _as_vector(theta_u_cam, 3, "theta_u_cam")
     D = np.eye(4)
@@ -639,7 +609,7 @@ def inverse_kinematics(
         IKConvergenceError: no attempt reached ``tol_translation`` (m) and ``tol_rotation``
             (rad); carries the best residual and configuration.
     """
-    T_des = _as_transform(T_world_cam_desired, "T_world_cam_desired")
+    T_des = as_transform(T_world_cam_desired, "T_world_cam_desired")
     q0 = kin._check_q(q_init)
     if not (tol_translation > 0 and tol_rotation > 0):
         raise InvalidInputError(f"IK tolerances must be > 0, got {tol_translation}, {tol_rotation}")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.errors import ShapeMismatchError
+from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
 
 
 def skew(w: np.ndarray) -> np.ndarray:
@@ -80,3 +80,26 @@ def invert(T_a_b: np.ndarray) -> np.ndarray:
     out[:3, :3] = T[:3, :3].T
     out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
     return out
+
+
+def make_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """T (4×4) from a 3×3 rotation and a translation (3,)."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(R, dtype=float)
+    T[:3, 3] = np.asarray(p, dtype=float)
+    return T
+
+
+def as_transform(T: np.ndarray, name: str = "T") -> np.ndarray:
+    """Validate a 4×4 rigid transform (proper rotation, last row 0 0 0 1); return a copy."""
+    T = np.array(T, dtype=float)
+    if T.shape != (4, 4):
+        raise ShapeMismatchError(f"{name} must be a 4x4 homogeneous transform, got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    R = T[:3, :3]
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        raise InvalidInputError(f"{name}: last row must be (0, 0, 0, 1), got {T[3]}")
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise InvalidInputError(f"{name}: rotation block is not a proper rotation matrix:\n{R}")
+    return T

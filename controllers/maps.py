@@ -14,7 +14,13 @@ import numpy as np
 from controllers.camera import pixels_to_normalized
 from controllers.depth import planar_depths, plane_normal
 from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
-from controllers.interaction import as_points
+from controllers.interaction import (
+    A_matrix,
+    as_depths,
+    as_points,
+    interaction_matrix,
+    pseudo_inverse,
+)
 from controllers.stability import closed_loop_eigenvalues, q11_matrix, routh_hurwitz_stable
 
 STABLE, UNSTABLE, DISCARDED = 0, 1, 2
@@ -143,4 +149,42 @@ def delta_region_exact(s_star, z_hat, j: int, deltas: np.ndarray) -> np.ndarray:
         # Q11 = −Â^\\ A(z, s): batch over the true depths with ẑ fixed
         F = q11_matrix(s, z, np.broadcast_to(zh, z.shape))
         out[ok] = routh_hurwitz_stable(F)
+    return out
+
+
+def sufficient_blocks(s_star, z_hat) -> np.ndarray:
+    """P_i = Â_i^\\ Â_i (n, 3, 3), section III-A.2: Â_i the 2×3 block of point i of Â = A(ẑ, s*),
+    Â_i^\\ its 3×2 block of Â^\\ (the first three rows of L̂⁺). Σ_i P_i = I and
+    μ_i = ‖P_i‖₂ (eq. 11). One layout (n, 2) normalized, ẑ (n,)."""
+    s = as_points(s_star, "s_star")
+    if s.ndim != 2:
+        raise ShapeMismatchError(f"s_star must be one layout (n, 2), got {s.shape}")
+    n = s.shape[0]
+    zh = as_depths(z_hat, n, "z_hat")
+    if zh.ndim != 1:
+        raise ShapeMismatchError(f"z_hat must be (n,), got {zh.shape}")
+    Ai = A_matrix(s, zh).reshape(n, 2, 3)
+    Aip = pseudo_inverse(interaction_matrix(s, zh))[:3].reshape(3, n, 2).transpose(1, 0, 2)
+    return Aip @ Ai
+
+
+def delta_region_linear(s_star, z_hat, j: int, deltas: np.ndarray, physical: bool = True):
+    """Exact stability of F(δ) = −I − Σ_{i≠j} δ_i P_i (section III-A.2, F = −I + E(δ)) for δ
+    vectors (..., n−1), by Routh–Hurwitz; P_i from :func:`sufficient_blocks` computed once, so
+    F is linear in δ (fast on dense grids). Same verdict as :func:`delta_region_exact` where
+    ψ_i = 1 + δ_i > 0 (tested). ``physical``: mark δ_i ≤ −1 (ψ_i ≤ 0, a negative depth ratio)
+    not stable, as delta_region_exact does; ``physical=False`` evaluates F there too (the
+    Bauer–Fike polygon Σ μ_i|δ_i| < 1 of eq. 11 is inside that unrestricted region)."""
+    P = sufficient_blocks(s_star, z_hat)
+    n = P.shape[0]
+    if not 0 <= j < n:
+        raise InvalidInputError(f"reference point j must be in [0, {n}), got {j}")
+    dl = np.asarray(deltas, dtype=float)
+    if dl.shape[-1] != n - 1:
+        raise ShapeMismatchError(f"deltas must have n − 1 = {n - 1} components, got {dl.shape}")
+    Po = np.delete(P, j, axis=0)
+    F = -np.eye(3) - np.einsum("...i,ikl->...kl", dl, Po)
+    out = routh_hurwitz_stable(F)
+    if physical:
+        out &= np.all(dl > -1.0, axis=-1)
     return out

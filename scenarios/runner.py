@@ -166,30 +166,21 @@ def _estimated_intrinsics(K: Intrinsics, factors) -> Intrinsics:
     return K.scaled(fx=fx, fy=fy, cx=cx, cy=cy)
 
 
-@dataclass
-class _Features:
-    """Where the points come from each step: exact projection or render + OpenCV."""
+def _measure(image, proj, extractor, previous, noise_px, rng):
+    """The measured points: (pixels (n, 2), seen (n,), detection or None).
 
-    world: World
-    ideal: bool
-    noise_px: float
-    rng: np.random.Generator
-    extractor: DotExtractor | None = None
-    previous: object = None
-
-    def measure(self, image) -> tuple[np.ndarray, np.ndarray]:
-        if self.ideal:
-            proj = self.world.project_target()
-            px = np.array(proj.pixels)
-            seen = np.array(proj.in_view)
-            if self.noise_px > 0:
-                px = px + self.rng.normal(0.0, self.noise_px, px.shape)
-            return px, seen
-        det = self.extractor.detect(image, self.previous, rng=self.rng)
-        self.previous = det
-        if det.status is DetectionStatus.UNMATCHED:
-            return det.pixels, np.zeros(len(det.pixels), bool)
-        return np.array(det.pixels), np.array(det.seen)
+    Ideal features (``extractor`` None): the exact projection ``proj`` plus optional Gaussian
+    noise. Otherwise render + OpenCV, tracking from the ``previous`` detection.
+    """
+    if extractor is None:
+        px = np.array(proj.pixels)
+        if noise_px > 0:
+            px = px + rng.normal(0.0, noise_px, px.shape)
+        return px, np.array(proj.in_view), None
+    det = extractor.detect(image, previous, rng=rng)
+    if det.status is DetectionStatus.UNMATCHED:
+        return det.pixels, np.zeros(len(det.pixels), bool), det
+    return np.array(det.pixels), np.array(det.seen), det
 
 
 def _fmt_vec(v, scale=1.0, nd=3) -> str:
@@ -294,7 +285,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
 
     # --- the loop ---------------------------------------------------------------------------
     obs = world.reset(q0, render=not opts.ideal_features)
-    features = _Features(world, opts.ideal_features, noise_px, rng, extractor, None)
+    detection = None
     state = MonitorState()
     tr_fe, tr_t, tr_r, tr_v, tr_qd, tr_e = [], [], [], [], [], []
     cost = dict.fromkeys(("render", "extract", "control", "kinematics", "physics", "record"), 0.0)
@@ -306,9 +297,12 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     try:
         for k in range(steps):
             t0 = time.perf_counter()
-            pixels, seen = features.measure(obs.image)
+            # the exact projection: true depths (evaluation, oracle distributions), ideal features
+            proj = world.project_target()
+            pixels, seen, detection = _measure(
+                obs.image, proj, extractor, detection, noise_px, rng
+            )
             t1 = time.perf_counter()
-            proj = world.project_target()  # true depths: evaluation, and oracle distributions
             t_err, r_err = pose_error(scn.T_world_cam_star, obs.T_world_cam)
             diff = np.where(seen[:, None], pixels - p_star, np.nan)
             fe_i = np.linalg.norm(diff, axis=1)

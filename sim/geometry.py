@@ -9,46 +9,21 @@ import math
 
 import numpy as np
 
-from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
+from controllers.errors import InvalidInputError
+from controllers.lie import as_transform, make_transform, transform_points
+from controllers.lie import invert as inverse
 
-
-def as_transform(T: np.ndarray, name: str = "T") -> np.ndarray:
-    """Validate a 4×4 rigid transform (orthonormal rotation, last row 0 0 0 1); return a copy."""
-    T = np.array(T, dtype=float)
-    if T.shape != (4, 4):
-        raise ShapeMismatchError(f"{name} must be 4x4, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise NonFiniteError(f"{name} holds NaN or inf")
-    R = T[:3, :3]
-    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
-        raise InvalidInputError(f"{name} last row must be (0, 0, 0, 1), got {T[3]}")
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise InvalidInputError(f"{name} rotation is not a proper rotation matrix:\n{R}")
-    return T
-
-
-def make_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """T from a 3×3 rotation and a translation (3,)."""
-    T = np.eye(4)
-    T[:3, :3] = np.asarray(R, dtype=float)
-    T[:3, 3] = np.asarray(p, dtype=float)
-    return T
-
-
-def inverse(T: np.ndarray) -> np.ndarray:
-    """T⁻¹ of a rigid transform: T_b_a from T_a_b."""
-    T = np.asarray(T, dtype=float)
-    out = np.eye(4)
-    R = T[:3, :3]
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ T[:3, 3]
-    return out
-
-
-def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
-    """Points (n, 3) in frame b → the same points in frame a."""
-    P = np.asarray(points_b, dtype=float)
-    return P @ np.asarray(T_a_b[:3, :3]).T + np.asarray(T_a_b[:3, 3])
+__all__ = [
+    "as_transform",
+    "inverse",
+    "look_at_optical",
+    "make_transform",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rotation_angle",
+    "transform_points",
+]
 
 
 def rot_x(angle: float) -> np.ndarray:

@@ -182,8 +182,11 @@ class DotExtractor:
         ``previous`` None (or UNMATCHED) → first-frame geometric ordering; else tracking.
         ``rng`` is required when faults are configured (noise / random drops).
         """
-        if self._faults.active and (self._faults.noise_std_px > 0
-                                    or self._faults.drop_probability > 0) and rng is None:
+        if (
+            self._faults.active
+            and (self._faults.noise_std_px > 0 or self._faults.drop_probability > 0)
+            and rng is None
+        ):
             raise ConfigurationError("faults with noise or random drops need an rng")
         n = self.n_points
         tracking = previous is not None and previous.status is not DetectionStatus.UNMATCHED
@@ -193,8 +196,14 @@ class DotExtractor:
             order = self._initial_order(centres)
             if order is None:
                 nan = np.full((n, 2), np.nan)
-                return Detection(nan, np.zeros(n, bool), DetectionStatus.UNMATCHED,
-                                 nan.copy(), len(centres), np.zeros(n, bool))
+                return Detection(
+                    nan,
+                    np.zeros(n, bool),
+                    DetectionStatus.UNMATCHED,
+                    nan.copy(),
+                    len(centres),
+                    np.zeros(n, bool),
+                )
             pixels = centres[order]
             seen = np.ones(n, bool)
         else:
@@ -204,13 +213,22 @@ class DotExtractor:
             if seen.sum() < min(3, n):
                 # too few points to keep the correspondence: say so, re-initialise later
                 nan = np.full((n, 2), np.nan)
-                return Detection(nan, np.zeros(n, bool), DetectionStatus.UNMATCHED,
-                                 nan.copy(), len(centres), np.zeros(n, bool))
+                return Detection(
+                    nan,
+                    np.zeros(n, bool),
+                    DetectionStatus.UNMATCHED,
+                    nan.copy(),
+                    len(centres),
+                    np.zeros(n, bool),
+                )
         tracked = pixels.copy()
         found = seen.copy()
         if previous is not None and previous.status is not DetectionStatus.UNMATCHED:
-            shift = (np.median(pixels[seen] - previous.tracked[seen], axis=0)
-                     if seen.any() else np.zeros(2))
+            shift = (
+                np.median(pixels[seen] - previous.tracked[seen], axis=0)
+                if seen.any()
+                else np.zeros(2)
+            )
             tracked[~seen] = previous.tracked[~seen] + shift
         pixels, seen = self._apply_faults(pixels, seen, rng)
         pixels[~seen] = np.nan
@@ -226,13 +244,13 @@ class DotExtractor:
     def _search_window(self, previous: Detection) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1): the previous positions' box, grown by gate + 3 dot radii."""
         r = previous_radius(previous)
-        margin = int(math.ceil(self._cfg.max_gate + 3.0 * r + 4.0))
+        margin = math.ceil(self._cfg.max_gate + 3.0 * r + 4.0)
         t = previous.tracked
         W, H = self._size
-        x0 = max(int(math.floor(np.min(t[:, 0]))) - margin, 0)
-        y0 = max(int(math.floor(np.min(t[:, 1]))) - margin, 0)
-        x1 = min(int(math.ceil(np.max(t[:, 0]))) + margin + 1, W)
-        y1 = min(int(math.ceil(np.max(t[:, 1]))) + margin + 1, H)
+        x0 = max(math.floor(np.min(t[:, 0])) - margin, 0)
+        y0 = max(math.floor(np.min(t[:, 1])) - margin, 0)
+        x1 = min(math.ceil(np.max(t[:, 0])) + margin + 1, W)
+        y1 = min(math.ceil(np.max(t[:, 1])) + margin + 1, H)
         if x1 - x0 < 8 or y1 - y0 < 8:
             return (0, 0, W, H)
         return (x0, y0, x1, y1)
@@ -291,7 +309,7 @@ class DotExtractor:
                 continue  # not a dark dot on a bright background
             centre = self._weighted_centre(grey, binary, x, y, w, h, thr)
             if centre is not None:
-                out.append(centre + (ox, oy))
+                out.append(centre + np.array([ox, oy], dtype=float))
                 radii.append(math.sqrt(area / math.pi))
         return np.array(out, dtype=float).reshape(-1, 2), np.array(radii, dtype=float)
 
@@ -413,4 +431,3 @@ class DotExtractor:
         if f.noise_std_px > 0:
             pixels = pixels + rng.normal(0.0, f.noise_std_px, size=pixels.shape)
         return pixels, seen
-

@@ -23,9 +23,9 @@ from controllers.kinematics import (
     PandaKinematics,
     inverse_kinematics,
     offset_pose,
-    pose_error,
     twist_to_joint_velocities,
 )
+from controllers.lie import pose_error as _pose_error
 from sim.robot_description import (
     ARM_JOINT_NAMES,
     FINGER_JOINT_NAMES,
@@ -33,6 +33,12 @@ from sim.robot_description import (
     panda_urdf_path,
     share_dir,
 )
+
+
+def pose_error(T_a, T_b):
+    """(translation distance m, rotation angle rad) between two poses."""
+    t, r = _pose_error(T_a, T_b)
+    return float(np.linalg.norm(t)), float(np.linalg.norm(r))
 
 
 def stand_in_T_hand_cam() -> np.ndarray:
