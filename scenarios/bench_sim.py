@@ -1,18 +1,15 @@
 """Cost of one 20 ms control period at 640x480: render, dot extraction, physics step.
 
-uv run scenarios/bench_sim.py [--frames 200]
+uv run scenarios/bench_sim.py [--frames 200] [--readme]   (--readme: write README block "sim-speed")
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sim  # noqa: F401
+from scenarios.readme_blocks import write_block
 from sim.perception import DotExtractor
 from sim.world import World, WorldConfig
 
@@ -22,6 +19,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = ap.parse_args(argv)
     cfg = WorldConfig()
     with World(cfg) as world:
@@ -43,20 +41,28 @@ def main(argv: list[str] | None = None) -> int:
             t_render.append(t2 - t1)
             t_extract.append(t3 - t2)
     n_sub = round(cfg.control_period / cfg.timestep)
-    print(
-        f"per {cfg.control_period * 1e3:.0f} ms control period, {cfg.camera.width}x"
-        f"{cfg.camera.height}, {args.frames} frames (median / 95th percentile):"
-    )
+    lines = [
+        f"Per {cfg.control_period * 1e3:.0f} ms control period at {cfg.camera.width}×"
+        f"{cfg.camera.height}, {args.frames} frames (`uv run scenarios/bench_sim.py`):",
+        "",
+        "| stage | median (ms) | 95th percentile (ms) |",
+        "|---|---|---|",
+    ]
     for name, t in [
-        ("physics step", t_phys),
-        ("render wrist", t_render),
-        ("extract dots", t_extract),
+        (f"physics step ({n_sub} substeps of {cfg.timestep * 1e3:.0f} ms)", t_phys),
+        ("render wrist image", t_render),
+        ("extract dots (tracking)", t_extract),
     ]:
         t = np.array(t) * 1e3
-        extra = f" ({n_sub} substeps of {cfg.timestep * 1e3:.0f} ms)" if name[0] == "p" else ""
-        print(f"  {name:13s} {np.median(t):6.2f} ms / {np.percentile(t, 95):6.2f} ms{extra}")
+        lines.append(f"| {name} | {np.median(t):.2f} | {np.percentile(t, 95):.2f} |")
     total = np.median(np.array(t_phys) + np.array(t_render) + np.array(t_extract)) * 1e3
-    print(f"  {'total':13s} {total:6.2f} ms  (final detection: {det.status.value})")
+    lines.append(f"| total | {total:.2f} | — |")
+    lines.append("")
+    lines.append(f"Final detection status: {det.status.value}.")
+    text = "\n".join(lines)
+    print(text)
+    if args.readme:
+        write_block("sim-speed", "scenarios/bench_sim.py", text)
     return 0
 
 

@@ -1,0 +1,97 @@
+"""Run every robot scenario and tabulate prediction vs observation (README block "robot").
+
+Each scenario runs with ideal features (exact projection) and, unless ``--ideal-only``, with
+rendered images + OpenCV in the loop. Recordings and JSON summaries go to ``--out``.
+
+Usage: uv run scenarios/run_all.py [--out out/all] [--ideal-only] [--no-record] [--readme]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from scenarios import robot_cases
+from scenarios.readme_blocks import write_block
+from scenarios.runner import RunOptions, run
+
+GROUPS = (
+    ("paper_unstable.py", robot_cases.paper_unstable),
+    ("paper_stable.py", robot_cases.paper_stable),
+    ("paper_unstable_noise.py", robot_cases.paper_unstable_noise),
+    ("paper_stable_intrinsics.py", robot_cases.paper_stable_intrinsics),
+    ("planar_normals.py", robot_cases.planar_normals),
+    ("ibvs_demo.py", robot_cases.ibvs_demo),
+)
+
+
+def _g(x, fmt=".3g") -> str:
+    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def _observed(s: dict) -> str:
+    it = s["outcome_iteration"]
+    return f"{s['outcome']} @ {it}" if it is not None else s["outcome"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/all"))
+    ap.add_argument("--ideal-only", action="store_true")
+    ap.add_argument("--no-record", action="store_true")
+    ap.add_argument("--readme", action="store_true", help="write the table into README.md")
+    args = ap.parse_args(argv)
+    modes = [("ideal", True)] + ([] if args.ideal_only else [("rendered", False)])
+    rows = []
+    for script, factory in GROUPS:
+        for scn in factory():
+            res = {}
+            for mode, ideal in modes:
+                r = run(
+                    scn,
+                    RunOptions(
+                        out=args.out / mode, ideal_features=ideal, record=not args.no_record
+                    ),
+                )
+                res[mode] = r.summary
+            rows.append((script, scn, res))
+    head = ["scenario", "assumed depths", "predicted (max Re eig Q; Σμ|δ|)"]
+    for mode, _ in modes:
+        head += [f"observed, {mode}", "left the goal @", "final ‖s−s*‖ px / ‖t‖ mm", "agrees"]
+    lines = [
+        "Every robot scenario, prediction before the run vs what the simulated Panda did "
+        f"(`uv run scenarios/run_all.py{' --ideal-only' if args.ideal_only else ''}`; "
+        "outcome @ iteration; 'left the goal' = first iteration with ‖t‖ > 5 × its initial "
+        "value; 20 ms control period):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for script, scn, res in rows:
+        first = next(iter(res.values()))
+        p = first["prediction"]
+        suff = p["sufficient"]
+        pred = f"{'stable' if p['stable'] else 'UNSTABLE'} ({p['max_real']:+.4f}; "
+        pred += f"{suff['margin']:.2f})" if suff else "n/a: K̂ ≠ K)"
+        cells = [f"`{scn.name}` ({script})", first["options"]["depth"], pred]
+        for mode, _ in modes:
+            s = res[mode]
+            agree = {True: "yes", False: "**no**", None: "n/a"}[s["prediction_agrees"]]
+            cells += [
+                _observed(s),
+                _g(s["departure_iteration"], "d"),
+                f"{_g(s['feature_error_px']['final'])} / {_g(s['final_translation_error_mm'])}",
+                agree,
+            ]
+        lines.append("| " + " | ".join(cells) + " |")
+    text = "\n".join(lines)
+    print()
+    print(text)
+    if args.readme:
+        write_block("robot", "scenarios/run_all.py", text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
