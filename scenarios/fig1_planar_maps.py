@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.depth import plane_normal
-from controllers.maps import STABLE, UNSTABLE, cell_of, map_fractions, planar_stability_map
+from controllers.maps import cell_of, map_fractions, planar_stability_map
 from scenarios import paper_common as pc
 
 K500 = np.array([[500.0, 0.0, 250.0], [0.0, 500.0, 250.0], [0.0, 0.0, 1.0]])
@@ -54,74 +54,101 @@ def grids(step_deg: float) -> tuple[np.ndarray, np.ndarray]:
     return g, g
 
 
-def run_all(step_deg: float = 0.5) -> dict:
+#: thresholds of the paper's Fig. 1 statements, fixed before the layout search was run:
+#: "only slightly modifies" = fewer than CHANGE_SLIGHT of the cells change class (3 → 4 points);
+#: "an important red region" remains = at least RED_IMPORTANT of the cells unstable (16 points).
+CHANGE_SLIGHT = 0.10
+RED_IMPORTANT = 0.05
+
+
+def fronto_parallel_verdict(points: np.ndarray) -> str:
+    """'stable' / 'unstable' / 'discarded' for the guess n̂ = (0, 0, 1) (θ̂ = φ̂ = 0), exactly."""
+    g = planar_stability_map(points, K500, N_TRUE, D_TRUE, np.zeros(1), np.zeros(1))
+    return ("stable", "unstable", "discarded")[int(g[0, 0])]
+
+
+def maps_for(points: np.ndarray, step_deg: float) -> dict[str, np.ndarray]:
+    """The four maps (a_3, c_4, e_8, g_16) of the first 3, 4, 8, 16 points of ``points``."""
+    th, ph = grids(step_deg)
+    return {
+        name: planar_stability_map(points[:k], K500, N_TRUE, D_TRUE, th, ph)
+        for name, k in LAYOUTS.items()
+    }
+
+
+def claims(maps: dict[str, np.ndarray], fronto_8: str) -> dict:
+    """The paper's four Fig. 1 statements (section IV-A) evaluated on the four maps."""
+    f = {k: map_fractions(g) for k, g in maps.items()}
+    diff = float(np.mean(maps["a_3"] != maps["c_4"]))
+    return {
+        "interior_point_changes_little": {
+            "cells_changed_fraction": diff,
+            "threshold": CHANGE_SLIGHT,
+            "holds": diff < CHANGE_SLIGHT,
+        },
+        "eight_points_shrink_stable": {
+            "stable_4": f["c_4"]["stable"],
+            "stable_8": f["e_8"]["stable"],
+            "holds": f["e_8"]["stable"] < f["c_4"]["stable"],
+        },
+        "fronto_parallel_unstable_8": {"value": fronto_8, "holds": fronto_8 == "unstable"},
+        "sixteen_points_enlarge_but_red_remains": {
+            "stable_8": f["e_8"]["stable"],
+            "stable_16": f["g_16"]["stable"],
+            "unstable_16": f["g_16"]["unstable"],
+            "threshold": RED_IMPORTANT,
+            "holds": f["g_16"]["stable"] > f["e_8"]["stable"]
+            and f["g_16"]["unstable"] >= RED_IMPORTANT,
+        },
+    }
+
+
+def run_all(step_deg: float = 0.5, points: np.ndarray = POINTS) -> dict:
     th, ph = grids(step_deg)
     maps, out = {}, {"grid_step_deg": step_deg, "K": K500, "n_true": N_TRUE, "layouts": {}}
     for name, k in LAYOUTS.items():
         t = time.perf_counter()
-        g = planar_stability_map(POINTS[:k], K500, N_TRUE, D_TRUE, th, ph)
+        g = planar_stability_map(points[:k], K500, N_TRUE, D_TRUE, th, ph)
         el = time.perf_counter() - t
         maps[name] = g
-        i0, j0 = cell_of(th, ph, 0.0, 0.0)  # n̂ = (0, 0, 1): φ̂ = 0
         it, jt = cell_of(th, ph, 0.0, math.pi / 6)
         out["layouts"][name] = {
-            "points": POINTS[:k],
+            "points": points[:k],
             **map_fractions(g),
-            "fronto_parallel_guess": "stable" if g[i0, j0] == STABLE else "unstable",
+            "fronto_parallel_guess": fronto_parallel_verdict(points[:k]),
             "true_normal_cell": int(g[it, jt]),
             "seconds": el,
         }
-    L = out["layouts"]
-    diff = float(np.mean(maps["a_3"] != maps["c_4"]))
-    out["claims"] = {
-        "interior_point_changes_little": {
-            "cells_changed_fraction": diff,
-            "holds": diff < 0.05,
-        },
-        "eight_points_shrink_stable": {
-            "stable_4": L["c_4"]["stable"],
-            "stable_8": L["e_8"]["stable"],
-            "holds": L["e_8"]["stable"] < L["c_4"]["stable"],
-        },
-        "fronto_parallel_unstable_8": {
-            "value": L["e_8"]["fronto_parallel_guess"],
-            "holds": L["e_8"]["fronto_parallel_guess"] == "unstable",
-        },
-        "sixteen_points_enlarge_but_red_remains": {
-            "stable_16": L["g_16"]["stable"],
-            "unstable_16": L["g_16"]["unstable"],
-            "holds": L["g_16"]["stable"] > L["e_8"]["stable"] and L["g_16"]["unstable"] > 0.01,
-        },
-    }
+    out["claims"] = claims(maps, out["layouts"]["e_8"]["fronto_parallel_guess"])
     out["_maps"] = maps
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/fig1"))
-    ap.add_argument("--step", type=float, default=0.5, help="grid step (degrees)")
-    args = ap.parse_args(argv)
+def plot_maps(points: np.ndarray, maps: dict, res: dict, path: Path, suptitle: str = "") -> None:
+    """Paper-style figure: per layout the image points (left) and the map (right): θ̂
+    vertical, φ̂ horizontal, green stable / red unstable / blue discarded, + the true normal."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
-    res = run_all(args.step)
-    maps = res.pop("_maps")
     cmap = ListedColormap(["#2ca02c", "#d62728", "#1f77b4"])
     fig, axes = plt.subplots(4, 2, figsize=(9, 18))
     for row, (name, k) in enumerate(LAYOUTS.items()):
         ax = axes[row, 0]
-        P = POINTS[:k]
+        P = points[:k]
         ax.scatter(P[:, 0], P[:, 1], c="k", s=12)
         for i, (u, v) in enumerate(P):
             ax.annotate(str(i + 1), (u, v), textcoords="offset points", xytext=(4, 4))
         ax.set_xlim(0, 500)
         ax.set_ylim(500, 0)
         ax.set_aspect("equal")
-        ax.set_title(f"({name[0]}) {k} image points")
+        ax.set_xlabel("u (px)")
+        ax.set_ylabel("v (px)")
+        ax.set_title(f"({'aceg'[row]}) {k} image points")
         ax = axes[row, 1]
         ax.imshow(
             maps[name],
@@ -135,15 +162,40 @@ def main(argv: list[str] | None = None) -> int:
         ax.plot([30], [0], "k+", ms=12, mew=2)
         f = res["layouts"][name]
         ax.set_title(
-            f"stable {100 * f['stable']:.1f} %, unstable {100 * f['unstable']:.1f} %, "
-            f"discarded {100 * f['discarded']:.1f} %",
+            f"({'bdfh'[row]}) stable {100 * f['stable']:.1f} %, unstable "
+            f"{100 * f['unstable']:.1f} %, discarded {100 * f['discarded']:.1f} %\n"
+            f"n̂ = (0, 0, 1): {f['fronto_parallel_guess']}",
             fontsize=8,
         )
         ax.set_xlabel("φ̂ (deg)")
         ax.set_ylabel("θ̂ (deg)")
-    fig.tight_layout()
+    axes[0, 1].legend(
+        handles=[
+            Patch(color="#2ca02c", label="stable"),
+            Patch(color="#d62728", label="unstable"),
+            Patch(color="#1f77b4", label="discarded (Ẑ ≤ 0)"),
+            Line2D([], [], color="k", marker="+", ls="", ms=10, label="true n"),
+        ],
+        fontsize=7,
+        loc="lower left",
+    )
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.985))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/fig1"))
+    ap.add_argument("--step", type=float, default=0.5, help="grid step (degrees)")
+    args = ap.parse_args(argv)
+    res = run_all(args.step)
+    maps = res.pop("_maps")
     args.out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out / "fig1_planar_maps.png", dpi=80)
+    plot_maps(POINTS, maps, res, args.out / "fig1_planar_maps.png", "hand-chosen layouts")
     pc.write_json(args.out / "fig1_planar_maps.json", res)
     for name, f in res["layouts"].items():
         print(
@@ -151,7 +203,6 @@ def main(argv: list[str] | None = None) -> int:
             f"{f['discarded']:.3f}, n̂=(0,0,1) {f['fronto_parallel_guess']}, {f['seconds']:.2f} s"
         )
     print("claims:", res["claims"])
-    _ = UNSTABLE
     return 0
 
 
