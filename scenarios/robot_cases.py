@@ -21,8 +21,9 @@ from scenarios.runner import Scenario
 from sim.scene import CameraConfig, default_T_world_cam
 from sim.targets import Target, planar_dot_target
 
-#: Gain of the paper scenarios, 1/s: with the 20 ms period, λT = 0.5 per iteration.
-PAPER_GAIN = 25.0
+#: Gain of the paper scenarios, 1/s: with the 20 ms period λT = 0.2 per iteration, the same
+#: as the free-flying camera reference (scenarios/paper_common.py: λ = 5 s⁻¹, Δt = 40 ms).
+PAPER_GAIN = 10.0
 PAPER_STEPS = 2000
 #: True plane normal of the planar scenarios in the desired camera frame (section IV-A).
 TRUE_NORMAL_THETA, TRUE_NORMAL_PHI = 0.0, math.pi / 6

@@ -91,7 +91,8 @@ class Scenario:
     choice: InteractionChoice = InteractionChoice.DESIRED
     gain: Gain = field(default_factory=lambda: ConstantGain(5.0))
     limit: TwistLimit = field(default_factory=lambda: TwistLimit(0.25, 0.6))
-    initial_translation: tuple[float, float, float] = (0.001, 0.001, 0.001)
+    #: the paper's start (§IV-C; signs as read from the extracted text, as the free camera)
+    initial_translation: tuple[float, float, float] = (-0.001, -0.001, -0.001)
     initial_rotation: tuple[float, float, float] = tuple(
         math.radians(a) for a in (0.48, 0.96, 1.44)
     )

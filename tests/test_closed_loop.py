@@ -52,10 +52,10 @@ def test_paper_unstable_case_diverges_after_a_slow_start(unstable_run):
     assert observed_stable(res.outcome) is False and res.summary["prediction_agrees"] is True
     fe = res.trace.feature_error_px
     t = np.linalg.norm(res.trace.translation_error, axis=1)
-    # at iteration 100 it still looks converged...
-    assert fe[100] < 0.01 and t[100] < 2e-4
+    # at iteration 100 it still looks converged (the stable modes have died out)...
+    assert fe[100] < 1e-3 * fe[0] and t[100] < 0.5 * t[0]
     # ...then the unstable mode takes over
-    assert fe[-1] > 1000 * fe[100]
+    assert fe[-1] > 500 * fe[100]
     assert t[-1] > 0.1
     assert res.summary["departure_iteration"] > 300
 

@@ -1,0 +1,67 @@
+"""How the paper's unstable case ends on the robot, as a function of the gain λ.
+
+Runs ``paper_unstable`` with ideal features for several constant gains (20 ms period) and
+tabulates the outcome, when the camera left the goal and where it ended (README block "gain").
+
+Usage: uv run scenarios/gain_study.py [--gains 5 10 15 20 25 30] [--steps 6000] [--readme]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+from pathlib import Path
+
+from controllers.ibvs import ConstantGain
+from scenarios.readme_blocks import write_block
+from scenarios.robot_cases import paper_unstable
+from scenarios.runner import RunOptions, run
+
+
+def _mm(t) -> str:
+    return "(" + ", ".join(f"{1e3 * v:+.0f}" for v in t) + ")"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gains", type=float, nargs="+", default=[5, 10, 15, 20, 25, 30])
+    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--readme", action="store_true")
+    args = ap.parse_args(argv)
+    base = paper_unstable()[0]
+    lines = [
+        f"`paper_unstable` with ideal features, {args.steps} steps of "
+        f"{base.control_period * 1e3:.0f} ms, for several gains "
+        "(`uv run scenarios/gain_study.py`):",
+        "",
+        "| start t (mm) | λ (1/s) | λT | outcome @ iteration | left the goal @ | "
+        "final ‖s − s*‖ (px) | final ‖t‖ (mm) | final ‖θu‖ (°) | final ‖v‖ |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        for sign in (-1.0, 1.0):
+            for lam in args.gains:
+                t0 = tuple(sign * abs(v) for v in base.initial_translation)
+                scn = dataclasses.replace(
+                    base, gain=ConstantGain(lam), steps=args.steps, initial_translation=t0
+                )
+                s = run(
+                    scn, RunOptions(out=Path(tmp), ideal_features=True, record=False, quiet=True)
+                ).summary
+                lines.append(
+                    f"| {_mm(t0)} | {lam:g} | {lam * base.control_period:.2f} | {s['outcome']} @ "
+                    f"{s['outcome_iteration']} | {s['departure_iteration']} | "
+                    f"{s['feature_error_px']['final']:.3g} | "
+                    f"{s['final_translation_error_mm']:.3g} | "
+                    f"{s['final_rotation_error_deg']:.3g} | {s['final_twist_norm']:.2g} |"
+                )
+    text = "\n".join(lines)
+    print(text)
+    if args.readme:
+        write_block("gain", "scenarios/gain_study.py", text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
