@@ -3,7 +3,8 @@
 Entity paths (hierarchical, as in Rerun's own examples):
 
     world/robot/<link>/<part>        URDF collision meshes, posed each step (Transform3D per link)
-    world/target/points              the target's feature points (static)
+    world/target/plate               the target's plate (static, in the target frame)
+    world/target_points              the target's feature points in the world (static)
     world/camera                     T_world_cam, the optical frame (x right, y down, z forward)
     world/camera/image               Pinhole (K, RDF) + the wrist image (JPEG)
     world/camera/image/desired       s* (pixels, static)
@@ -163,6 +164,7 @@ class RunRecorder:
         summary_text: str = "",
         jpeg_quality: int = 75,
         recording_name: str | None = None,
+        target_plate: tuple[np.ndarray, tuple[float, float]] | None = None,
     ) -> None:
         path = Path(path)
         if path.suffix != ".rrd":
@@ -181,6 +183,19 @@ class RunRecorder:
         self._rec.save(str(path), default_blueprint=blueprint(self._joint_names))
         self._rec.send_recording_name(recording_name or path.stem)
         self._log_static(K, width, height, s_star_pixels, target_points_world, mesh_parts)
+        if target_plate is not None:
+            T_world_target, (sx, sy) = target_plate
+            self._rec.log("world/target", _transform(np.asarray(T_world_target)), static=True)
+            self._rec.log(
+                "world/target/plate",
+                rr.Boxes3D(
+                    half_sizes=[[sx / 2, sy / 2, 0.002]],
+                    centers=[[0.0, 0.0, -0.002]],
+                    colors=[235, 235, 235],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
         self.set_summary(summary_text)
         self._queue: queue.Queue[StepLog | None] = queue.Queue(maxsize=64)
         self._error: BaseException | None = None
@@ -210,7 +225,7 @@ class RunRecorder:
             static=True,
         )
         rec.log(
-            "world/target/points",
+            "world/target_points",
             rr.Points3D(target_points_world, radii=0.006, colors=[230, 30, 30], labels=labels),
             static=True,
         )

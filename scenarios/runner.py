@@ -272,6 +272,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             rrd_path,
             app_id="ibvs_depth_robustness",
             recording_name=scn.name,
+            target_plate=(scn.T_world_target, scn.target.plate_size),
             K=K.K,
             width=scn.camera.width,
             height=scn.camera.height,
