@@ -57,45 +57,118 @@ def planar_stability_map(pixels, K, n, d, theta_hat, phi_hat, d_hat=None) -> np.
     ``pixels``: (n, 2) desired image points; ``K``: 3×3 intrinsics (known: K̂ = K);
     ``n``: true unit normal, ``d``: true plane distance (m); ``theta_hat``, ``phi_hat``: 1-D
     grids in radians; ``d_hat``: assumed distance (default d; it does not change the map).
-    Batched Routh–Hurwitz on Q11 over every valid cell at once (no loop over cells).
+    Batched Routh–Hurwitz (section III-A.1) on Q11 for every cell at once, from the
+    closed form of :func:`planar_q11_terms` (no loop over cells, no 6×6 solve).
     """
     s, z, normals = _setup(pixels, K, n, d, theta_hat, phi_hat)
     d_hat = d if d_hat is None else float(d_hat)
     if not (np.isfinite(d_hat) and d_hat > 0):
         raise InvalidInputError(f"d_hat must be finite and > 0, got {d_hat}")
-    z_hat = planar_depths(s, normals, d_hat)  # (T, P, n)
-    valid = np.all(z_hat > 0, axis=-1) & np.all(np.isfinite(z_hat), axis=-1)
-    out = np.full(valid.shape, DISCARDED, dtype=np.int8)
-    if valid.any():
-        stable = routh_hurwitz_stable(_q11_normal_equations(s, z, z_hat[valid]))
-        out[valid] = np.where(stable, STABLE, UNSTABLE)
-    return out
+    nh = normals.reshape(-1, 3)
+    m = np.c_[s, np.ones(len(s))]
+    coef = _planar_coefficients(s, z, d_hat)
+    out = np.empty(nh.shape[0], dtype=np.int8)
+    for a in range(0, nh.shape[0], _CHUNK):  # chunks of cells keep temporaries in cache
+        nc = nh[a : a + _CHUNK]
+        valid = np.all(nc @ m.T > 0.0, axis=1)  # d̂/Ẑ_i = n̂ᵀm_i: valid iff all > 0
+        stable = _rh_minus_adj_s_t(*_planar_terms(coef, nc))
+        out[a : a + _CHUNK] = np.where(valid, np.where(stable, STABLE, UNSTABLE), DISCARDED)
+    return out.reshape(normals.shape[:2])
 
 
-def _q11_normal_equations(s: np.ndarray, z: np.ndarray, z_hat: np.ndarray) -> np.ndarray:
-    """Q11 = −Â^\\ A(z, s) (section III-A) for many ẑ (N, n) at once, via the normal equations
-    L̂⁺ = (L̂ᵀL̂)⁻¹L̂ᵀ with L̂ = [D(ẑ)C  B]: the per-point products CᵢᵀCᵢ, CᵢᵀBᵢ, BᵢᵀBᵢ are
-    precomputed, so each cell costs a weighted sum and one 6×6 solve (same values as
-    stability.q11_matrix, which uses an SVD per cell; tested cell for cell)."""
+_CHUNK = 8192
+
+
+def planar_q11_terms(s: np.ndarray, z: np.ndarray, normals: np.ndarray, d_hat: float = 1.0):
+    """(S, T), entry-first (3, 3, N), with Q11 = −S⁻¹T for estimated normals (N, 3)
+    (section III-A, planar case of section IV-A).
+
+    With L̂ = [Â B] (Â = A(ẑ, s), Ẑ_i = d̂/n̂ᵀm_i) and L = [A B], the first three rows of
+    L̂⁺ = (L̂ᵀL̂)⁻¹L̂ᵀ times A follow from the normal equations by block elimination of the
+    rotation block B̂ᵀB̂ = BᵀB (constant): S = ÂᵀÂ − W BᵀÂ and T = ÂᵀA − W BᵀA with
+    W = ÂᵀB (BᵀB)⁻¹ (S is the Schur complement: symmetric positive definite). Since
+    1/Ẑ_i = n̂ᵀm_i/d̂ is linear in n̂, ÂᵀÂ = Σ_i (n̂ᵀm_i)² CᵢᵀCᵢ/d̂² is a quadratic form in n̂
+    and ÂᵀB, ÂᵀA linear: the per-point sums are precomputed once, so a cell costs O(1) in
+    the number of points. Cells with some Ẑ_i ≤ 0 get values too (callers mask them).
+    """
+    return _planar_terms(_planar_coefficients(s, z, d_hat), normals)
+
+
+def _planar_coefficients(s: np.ndarray, z: np.ndarray, d_hat: float):
+    """The 3×3 coefficients (S_ab (3, 3, 3, 3), T_a (3, 3, 3)) of planar_q11_terms."""
     from controllers.interaction import B_matrix, C_matrix
 
     n = s.shape[0]
     C = C_matrix(s).reshape(n, 2, 3)
     B = B_matrix(s).reshape(n, 2, 3)
-    CC = np.einsum("nki,nkj->nij", C, C)
-    CB = np.einsum("nki,nkj->nij", C, B)
+    m = np.c_[s, np.ones(n)]  # (n, 3)
+    CC = np.einsum("nki,nkj->nij", C, C).reshape(n, 9)
+    CB = np.einsum("nki,nkj->nij", C, B).reshape(n, 9)
     BB = np.einsum("nki,nkj->ij", B, B)
-    w = 1.0 / z_hat  # (N, n)
     iz = 1.0 / z
-    M = np.empty((w.shape[0], 6, 6))
-    M[:, :3, :3] = np.einsum("bn,nij->bij", w * w, CC)
-    M[:, :3, 3:] = np.einsum("bn,nij->bij", w, CB)
-    M[:, 3:, :3] = np.swapaxes(M[:, :3, 3:], 1, 2)
-    M[:, 3:, 3:] = BB
-    R = np.empty((w.shape[0], 6, 3))
-    R[:, :3] = np.einsum("bn,nij->bij", w * iz, CC)
-    R[:, 3:] = np.einsum("n,nji->ij", iz, CB)
-    return -np.linalg.solve(M, R)[:, :3]
+    # ÂᵀÂ = Σ_ab n̂_a n̂_b Σ_i m_ia m_ib CᵢᵀCᵢ / d̂², ÂᵀB = Σ_a n̂_a Σ_i m_ia CᵢᵀBᵢ / d̂,
+    # ÂᵀA = Σ_a n̂_a Σ_i m_ia CᵢᵀCᵢ / (Z_i d̂); W is then linear in n̂ and W·BᵀÂ quadratic,
+    # so S = Σ_ab n̂_a n̂_b S_ab and T = Σ_a n̂_a T_a with 3×3 coefficients computed here.
+    quad = np.einsum("na,nb,nij->abij", m, m, CC.reshape(n, 3, 3)) / d_hat**2
+    lin_ab = np.einsum("na,nij->aij", m, CB.reshape(n, 3, 3)) / d_hat
+    lin_ra = np.einsum("na,nij->aij", m * iz[:, None], CC.reshape(n, 3, 3)) / d_hat
+    Rb = np.einsum("n,nji->ij", iz, CB.reshape(n, 3, 3))  # BᵀA (3, 3), constant
+    lin_w = lin_ab @ np.linalg.inv(BB)  # W = Σ_a n̂_a lin_w[a]
+    S_ab = quad - np.einsum("aik,bjk->abij", lin_w, lin_ab)  # W (ÂᵀB)ᵀ = Σ n̂_a n̂_b …
+    T_a = lin_ra - lin_w @ Rb
+    return S_ab, T_a
+
+
+def _planar_terms(coef, normals: np.ndarray):
+    S_ab, T_a = coef
+
+    nT = np.ascontiguousarray(np.asarray(normals, dtype=float).T)  # (3, N)
+    N = nT.shape[1]
+    nn = (nT[:, None, :] * nT[None, :, :]).reshape(9, N)
+    S = (S_ab.reshape(9, 9).T @ nn).reshape(3, 3, N)
+    S = 0.5 * (S + np.swapaxes(S, 0, 1))  # exact symmetry of the Schur complement
+    T = (T_a.reshape(3, 9).T @ nT).reshape(3, 3, N)
+    return S, T
+
+
+def _mm3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Products of 3×3 matrices stored entry-first (3, 3, N): C[i, j] = Σ_k A[i, k] B[k, j]."""
+    return (
+        A[:, 0, None, :] * B[None, 0]
+        + A[:, 1, None, :] * B[None, 1]
+        + A[:, 2, None, :] * B[None, 2]
+    )
+
+
+def _det3(A: np.ndarray) -> np.ndarray:
+    return (
+        A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
+        - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+        + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0])
+    )
+
+
+def _rh_minus_adj_s_t(S: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Routh–Hurwitz (section III-A.1) on G = −adj(S)·T = det(S)·Q11 (S, T entry-first
+    (3, 3, N), det S > 0): the same verdict as on Q11 = −S⁻¹T (a positive factor does not
+    move roots across the imaginary axis), with tr G, tr G² and det G = −det(S)² det T from
+    entries (no inverse, no eigen-decomposition)."""
+    s00, s01, s02 = S[0, 0], S[0, 1], S[0, 2]
+    s11, s12, s22 = S[1, 1], S[1, 2], S[2, 2]
+    adj = np.empty_like(S)
+    adj[0, 0] = s11 * s22 - s12 * s12
+    adj[0, 1] = adj[1, 0] = s02 * s12 - s01 * s22
+    adj[0, 2] = adj[2, 0] = s01 * s12 - s02 * s11
+    adj[1, 1] = s00 * s22 - s02 * s02
+    adj[1, 2] = adj[2, 1] = s01 * s02 - s00 * s12
+    adj[2, 2] = s00 * s11 - s01 * s01
+    G = _mm3(adj, T)
+    G *= -1.0
+    detS = s00 * adj[0, 0] + s01 * adj[1, 0] + s02 * adj[2, 0]
+    tr = G[0, 0] + G[1, 1] + G[2, 2]
+    tr2 = (G * np.swapaxes(G, 0, 1)).sum(axis=(0, 1))
+    det = -(detS**2) * _det3(T)
+    return (tr < 0) & (tr2 - tr**2 < 0) & (det < 0) & (tr * (tr**2 - tr2) - 2.0 * det < 0)
 
 
 def planar_stability_map_loop(pixels, K, n, d, theta_hat, phi_hat) -> np.ndarray:

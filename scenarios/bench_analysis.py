@@ -1,8 +1,9 @@
 """Benchmark of the analysis and the free camera (prints; not a test).
 
-1. 16-point Fig. 1 map at 0.5° (361×361): vectorized planar_stability_map vs the per-cell
-   eigenvalue loop, timed on a random subsample of ``--loop-cells`` cells and extrapolated to
-   the full grid (said so in the output).
+1. 16-point Fig. 1 map at 0.5° (361×361): vectorized planar_stability_map (best of 5) vs
+   the per-cell eigenvalue loop planar_stability_map_loop (best of 2) on every
+   ``--loop-stride``-th row and column of the same grid, extrapolated per cell to the full
+   grid (said so in the output); the ratio is printed.
 2. Free-camera cost per iteration (6 points, the paper's stable case, noise-free and σ = 1 px).
 3. Batch throughput of simulate_batch (run-iterations per second).
 
@@ -25,19 +26,24 @@ from scenarios import paper_common as pc
 from sim.free_camera import simulate, simulate_batch
 
 
-def run_all(loop_cells: int = 2000, seed: int = 0) -> dict:
+def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
     th, ph = f1.grids(0.5)
     P = f1.POINTS[:16]
-    t = time.perf_counter()
-    planar_stability_map(P, f1.K500, f1.N_TRUE, f1.D_TRUE, th, ph)
-    t_vec = time.perf_counter() - t
     rng = np.random.default_rng(seed)
-    ii = rng.integers(0, th.size, loop_cells)
-    jj = rng.integers(0, ph.size, loop_cells)
-    t = time.perf_counter()
-    for i, j in zip(ii, jj):
-        planar_stability_map_loop(P, f1.K500, f1.N_TRUE, f1.D_TRUE, th[i : i + 1], ph[j : j + 1])
-    t_loop_sample = time.perf_counter() - t
+    t_vec = np.inf
+    for _ in range(repeats):  # best of ``repeats``: robust to other load on the machine
+        t = time.perf_counter()
+        planar_stability_map(P, f1.K500, f1.N_TRUE, f1.D_TRUE, th, ph)
+        t_vec = min(t_vec, time.perf_counter() - t)
+    # the reference loop (one eigen-decomposition of Q per cell) on every loop_stride-th
+    # row and column of the same grid, best of 2, extrapolated per cell to the full grid
+    ths, phs = th[::loop_stride], ph[::loop_stride]
+    t_loop_sample = np.inf
+    for _ in range(2):
+        t = time.perf_counter()
+        planar_stability_map_loop(P, f1.K500, f1.N_TRUE, f1.D_TRUE, ths, phs)
+        t_loop_sample = min(t_loop_sample, time.perf_counter() - t)
+    loop_cells = ths.size * phs.size
     t_loop = t_loop_sample / loop_cells * th.size * ph.size
     layout = load_paper_layout()
     sc = pc.scene(layout, "stable")
@@ -84,13 +90,13 @@ def run_all(loop_cells: int = 2000, seed: int = 0) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/bench"))
-    ap.add_argument("--loop-cells", type=int, default=2000)
+    ap.add_argument("--loop-stride", type=int, default=9)
     args = ap.parse_args(argv)
-    r = run_all(args.loop_cells)
+    r = run_all(args.loop_stride)
     print(
-        f"16-point map 361×361 ({r['map_cells']} cells): vectorized {r['map_vectorized_s']:.2f} s"
+        f"16-point map 361×361 ({r['map_cells']} cells): vectorized {r['map_vectorized_s']:.3f} s"
         f" | per-cell loop {r['map_loop_extrapolated_s']:.1f} s (extrapolated from "
-        f"{r['map_loop_sampled_cells']} random cells, {r['map_loop_sample_s']:.2f} s)"
+        f"{r['map_loop_sampled_cells']} cells of a sub-grid, {r['map_loop_sample_s']:.2f} s)"
         f" | speed-up {r['map_speedup']:.0f}×"
     )
     fc = r["free_camera_us_per_iteration"]

@@ -66,3 +66,35 @@ def test_bad_inputs():
         planar_stability_map(P, K, N, 1.0, G[:, None], G)
     with pytest.raises(NonPositiveDepthError):
         planar_stability_map(P, K, plane_normal(0.0, math.radians(89.9)), 1.0, G, G)
+
+
+def test_closed_form_terms_match_q11_matrix():
+    from controllers.camera import pixels_to_normalized
+    from controllers.depth import planar_depths
+    from controllers.maps import planar_q11_terms
+    from controllers.stability import q11_matrix
+
+    rng = np.random.default_rng(0)
+    for k in (3, 5, 16):
+        px = rng.uniform(20, 480, (k, 2))
+        s = pixels_to_normalized(px, K)
+        z = planar_depths(s, N, 1.0)
+        nh = plane_normal(rng.uniform(-1.5, 1.5, 50), rng.uniform(-0.6, 0.6, 50))
+        for dh in (0.5, 2.0):
+            S, T = planar_q11_terms(s, z, nh, dh)
+            q = -np.linalg.solve(np.moveaxis(S, -1, 0), np.moveaxis(T, -1, 0))
+            np.testing.assert_allclose(
+                q, q11_matrix(s, z, planar_depths(s, nh, dh)), rtol=1e-6, atol=1e-8
+            )
+
+
+def test_vectorized_matches_loop_16_points_across_chunks(monkeypatch):
+    import controllers.maps as maps
+
+    monkeypatch.setattr(maps, "_CHUNK", 37)  # several chunks, a ragged last one
+    rng = np.random.default_rng(1)
+    px = rng.uniform(20, 480, (16, 2))
+    g = np.radians(np.linspace(-89, 89, 13))
+    a = planar_stability_map(px, K, N, 1.0, g, g)
+    np.testing.assert_array_equal(a, planar_stability_map_loop(px, K, N, 1.0, g, g))
+    assert {0, 1} <= set(np.unique(a))
