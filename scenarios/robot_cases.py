@@ -27,7 +27,20 @@ PAPER_GAIN = 10.0
 PAPER_STEPS = 2000
 #: True plane normal of the planar scenarios in the desired camera frame (section IV-A).
 TRUE_NORMAL_THETA, TRUE_NORMAL_PHI = 0.0, math.pi / 6
-PLANAR_DISTANCE = 0.75  # m, distance of the planar target's centre along the optical axis
+PLANAR_DISTANCE = 0.75
+#: Outcome criteria of the runs that start ~1 mm / ~1° from the goal (paper and planar cases):
+#: converged below 0.05 px (ideal features), diverged past 50 × the minimum error and 30 px or
+#: 0.3 m, stalled when ‖v‖ < 1e-4.
+NEAR_GOAL_CRITERIA = OutcomeCriteria(
+    feature_tol_px=0.05,
+    translation_tol=5e-5,
+    rotation_tol=math.radians(0.005),
+    dwell=20,
+    twist_dead=1e-4,
+    divergence_factor=50.0,
+    divergence_floor_px=30.0,
+    max_translation=0.3,
+)  # m, distance of the planar target's centre along the optical axis
 
 
 def _paper_scenario(
@@ -57,16 +70,7 @@ def _paper_scenario(
         intrinsics_factors=intrinsics,
         noise_px=noise_px,
         steps=PAPER_STEPS,
-        criteria=OutcomeCriteria(
-            feature_tol_px=0.05,
-            translation_tol=5e-5,
-            rotation_tol=math.radians(0.005),
-            dwell=20,
-            twist_dead=1e-4,
-            divergence_factor=50.0,
-            divergence_floor_px=30.0,
-            max_translation=0.3,
-        ),
+        criteria=NEAR_GOAL_CRITERIA,
         expected=expected,
         hold_convergence=True,
         # rendered features: ~0.1 px detection noise through the ill-conditioned L̂⁺ of this
@@ -196,15 +200,7 @@ def planar_normals() -> list[Scenario]:
                 steps=PAPER_STEPS,
                 initial_translation=(0.01, -0.01, 0.01),
                 initial_rotation=tuple(math.radians(a) for a in (1.0, -1.0, 2.0)),
-                criteria=OutcomeCriteria(
-                    feature_tol_px=0.05,
-                    translation_tol=5e-5,
-                    rotation_tol=math.radians(0.005),
-                    dwell=20,
-                    twist_dead=1e-4,
-                    divergence_floor_px=30.0,
-                    max_translation=0.3,
-                ),
+                criteria=NEAR_GOAL_CRITERIA,
                 expected=expected,
                 hold_convergence=True,
             )

@@ -150,6 +150,20 @@ class RunResult:
     json_path: Path
 
 
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """What a run fixes before moving: intrinsics, the taught s*, depths and the prediction."""
+
+    steps: int
+    noise_px: float
+    K: Intrinsics
+    K_hat: Intrinsics
+    p_star: np.ndarray  # desired points (pixels), taught at the desired pose
+    z_star: np.ndarray  # true desired depths (m)
+    z_hat_star: np.ndarray  # assumed desired depths (m)
+    prediction: StabilityVerdict
+
+
 def build_kinematics() -> PandaKinematics:
     """Pinocchio model of the same example-robot-data URDF as the scene, camera frame added."""
     return PandaKinematics.from_urdf(
@@ -250,7 +264,6 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     prediction = predict(p_star, z_star, z_hat_star, K.K, K_hat.K)
     law = IBVSLaw(s_hat_star, z_hat_star, choice=scn.choice, gain=scn.gain, limit=scn.limit)
     needs_z_hat = scn.choice is not InteractionChoice.DESIRED
-    T_cam_star_world = np.linalg.inv(scn.T_world_cam_star)
 
     say(f"== {scn.name}: {scn.description}")
     say(
@@ -301,9 +314,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             t0 = time.perf_counter()
             # the exact projection: true depths (evaluation, oracle distributions), ideal features
             proj = world.project_target()
-            pixels, seen, detection = _measure(
-                obs.image, proj, extractor, detection, noise_px, rng
-            )
+            pixels, seen, detection = _measure(obs.image, proj, extractor, detection, noise_px, rng)
             t1 = time.perf_counter()
             t_err, r_err = pose_error(scn.T_world_cam_star, obs.T_world_cam)
             diff = np.where(seen[:, None], pixels - p_star, np.nan)
@@ -407,29 +418,13 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
         timings.update(
             {f"{key}_ms_per_step": 1e3 * val / max(iterations, 1) for key, val in cost.items()}
         )
-        summary = _summary(
-            scn,
-            opts,
-            steps,
-            noise_px,
-            K,
-            K_hat,
-            z_star,
-            z_hat_star,
-            p_star,
-            prediction,
-            state,
-            trace,
-            timings,
-            interrupted,
-            error_text,
-        )
+        setup = Setup(steps, noise_px, K, K_hat, p_star, z_star, z_hat_star, prediction)
+        summary = _summary(scn, opts, setup, state, trace, timings, interrupted, error_text)
         json_path = out / f"{scn.name}.json"
         json_path.write_text(json.dumps(summary, indent=1))
         if recorder is not None:
             recorder.close(_markdown(scn, prediction, state, trace, error_text))
         world.close()
-        del T_cam_star_world
     say(_console_summary(summary))
     if interrupted:
         raise KeyboardInterrupt
@@ -477,23 +472,7 @@ def _final(trace: Trace, key: str) -> float:
     return float(np.linalg.norm(last)) if np.ndim(last) else float(last)
 
 
-def _summary(
-    scn,
-    opts,
-    steps,
-    noise_px,
-    K,
-    K_hat,
-    z_star,
-    z_hat_star,
-    p_star,
-    prediction,
-    state,
-    trace,
-    timings,
-    interrupted,
-    error_text,
-) -> dict:
+def _summary(scn, opts, setup: Setup, state, trace, timings, interrupted, error_text) -> dict:
     fe = trace.feature_error_px
     finite = fe[np.isfinite(fe)]
     observed = observed_stable(state.outcome)
@@ -501,10 +480,10 @@ def _summary(
         "scenario": scn.name,
         "description": scn.description,
         "options": {
-            "steps": steps,
+            "steps": setup.steps,
             "seed": opts.seed,
             "ideal_features": opts.ideal_features,
-            "noise_px": noise_px,
+            "noise_px": setup.noise_px,
             "control_period_s": scn.control_period,
             "interaction": scn.choice.value,
             "gain": repr(scn.gain),
@@ -513,18 +492,18 @@ def _summary(
             "initial_translation_m": list(scn.initial_translation),
             "initial_rotation_deg": [math.degrees(a) for a in scn.initial_rotation],
         },
-        "K": K.K.tolist(),
-        "K_hat": K_hat.K.tolist(),
-        "s_star_pixels": p_star.tolist(),
-        "z_star": z_star.tolist(),
-        "z_hat_star": z_hat_star.tolist(),
-        "prediction": prediction.to_dict(),
+        "K": setup.K.K.tolist(),
+        "K_hat": setup.K_hat.K.tolist(),
+        "s_star_pixels": setup.p_star.tolist(),
+        "z_star": setup.z_star.tolist(),
+        "z_hat_star": setup.z_hat_star.tolist(),
+        "prediction": setup.prediction.to_dict(),
         "outcome": state.outcome.value,
         "outcome_iteration": state.outcome_iteration,
         "expected": None if scn.expected is None else scn.expected.value,
         "iterations": len(fe),
         "observed_stable": observed,
-        "prediction_agrees": None if observed is None else (observed == prediction.stable),
+        "prediction_agrees": None if observed is None else (observed == setup.prediction.stable),
         "feature_error_px": {
             "initial": float(finite[0]) if len(finite) else None,
             "min": float(finite.min()) if len(finite) else None,
