@@ -44,7 +44,7 @@ STATEMENTS = (
     "fronto_parallel_unstable_8",
     "sixteen_points_enlarge_but_red_remains",
 )
-N_SAMPLES, SEED = 300, 0
+N_SAMPLES, SEED = 1000, 0
 
 
 def _far(p: np.ndarray, pts: list[np.ndarray]) -> bool:

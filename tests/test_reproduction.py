@@ -75,3 +75,18 @@ def test_noise_accelerates_divergence_in_distribution(layout):
     div = np.array([o is Outcome.DIVERGED for o in res["unstable"].outcomes])
     assert div.mean() > 0.5  # most noisy runs diverge before the noise-free one does
     assert not any(o is Outcome.DIVERGED for o in res["stable"].outcomes)
+
+
+def test_readme_reproduction_block_is_fresh():
+    # the full regeneration takes tens of seconds (free-camera runs, searches, timings):
+    # regenerate the cheap deterministic rows and require each, verbatim, in the README block
+    from scenarios import readme_blocks, reproduce_paper
+
+    block = readme_blocks.read_block(reproduce_paper.BLOCK)
+    assert block is not None, "README has no reproduction block: run scenarios/reproduce_paper.py"
+    stale = [r for r in reproduce_paper.cheap_rows() if r not in block.splitlines()]
+    assert not stale, (
+        "README reproduction block is stale, rerun scenarios/reproduce_paper.py:\n"
+        + ("\n".join(stale))
+    )
+    assert "| claim | paper | this project | holds? | command |" in block
