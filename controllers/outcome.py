@@ -284,3 +284,20 @@ def classify_series(
         iteration=first,
         min_feature_error_px=fe_min[rows, col],
     )
+
+
+#: A camera has *left the goal* once its translation error exceeds this multiple of the initial
+#: one: a pose-based onset of divergence that does not depend on the stopping rule and that is
+#: usable with noise, where the feature error never settles.
+DEPARTURE_FACTOR = 10.0
+
+
+def departure_iteration(translation_norm: np.ndarray, factor: float = DEPARTURE_FACTOR):
+    """First iteration k with ‖t_k‖ > ``factor`` · ‖t_0‖ (None: never), for a series (T,) of
+    translation-error norms; for a batch (B, T) an int array with −1 where never."""
+    t = np.asarray(translation_norm, dtype=float)
+    if t.ndim == 1:
+        idx = np.flatnonzero(t > factor * t[0]) if t.size else np.zeros(0, int)
+        return None if idx.size == 0 else int(idx[0])
+    above = t > factor * t[:, :1]
+    return np.where(above.any(axis=1), np.argmax(above, axis=1), -1)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.outcome import Outcome
+from controllers.outcome import Outcome, departure_iteration
 from controllers.paper import load_paper_layout
 from controllers.stability import predict
 from scenarios import paper_common as pc
@@ -88,9 +88,7 @@ def run_all(seed: int = 0, mc: int = 64, max_iterations: int = pc.MAX_ITERATIONS
         div = np.array([o is Outcome.DIVERGED for o in res.outcomes])
         it = res.outcome_iteration[div]
         tn = res.translation_norm
-        dep = np.array(
-            [(np.flatnonzero(x > pc.DEPARTURE_FACTOR * x[0])[:1].tolist() or [-1])[0] for x in tn]
-        )
+        dep = departure_iteration(tn, pc.DEPARTURE_FACTOR)
         clean_it = entry["clean"]["outcome_iteration"]
         entry["noise_mc"] = {
             "runs": B,

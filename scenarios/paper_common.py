@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.outcome import OutcomeCriteria
+from controllers.outcome import DEPARTURE_FACTOR, OutcomeCriteria
+from controllers.outcome import departure_iteration as outcome_departure
 from controllers.paper import PaperLayout
 from sim.free_camera import FreeCameraConfig, FreeCameraRun, FreeCameraScene, initial_pose
 
@@ -29,9 +30,6 @@ T_INIT = np.array([-1e-3, -1e-3, -1e-3])
 R_INIT_DEG = np.array([0.48, 0.96, 1.44])
 NOISE_PX = 1.0
 MAX_ITERATIONS = 3000
-#: departure: the first iteration with ‖t‖ > DEPARTURE_FACTOR · ‖t_0‖ (a pose-based onset of
-#: divergence, usable with noise where the feature error never settles)
-DEPARTURE_FACTOR = 10.0
 
 
 def criteria(max_iterations: int = MAX_ITERATIONS) -> OutcomeCriteria:
@@ -69,9 +67,8 @@ def scene(layout: PaperLayout, case: str, intrinsics_hat=None) -> FreeCameraScen
 
 
 def departure_iteration(run: FreeCameraRun, factor: float = DEPARTURE_FACTOR) -> int | None:
-    tn = np.linalg.norm(run.translation, axis=1)
-    idx = np.flatnonzero(tn > factor * tn[0])
-    return None if idx.size == 0 else int(idx[0])
+    """controllers.outcome.departure_iteration of a free-camera run."""
+    return outcome_departure(np.linalg.norm(run.translation, axis=1), factor)
 
 
 def write_json(path: Path, data) -> None:

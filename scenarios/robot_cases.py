@@ -19,7 +19,7 @@ from controllers.paper import load_paper_layout
 from controllers.stability import q11_matrix
 from scenarios.runner import Scenario
 from sim.scene import CameraConfig, default_T_world_cam
-from sim.targets import Target, planar_dot_target
+from sim.targets import T_target_cam_facing, Target, planar_dot_target
 
 #: Gain of the paper scenarios, 1/s: with the 20 ms period λT = 0.2 per iteration, the same
 #: as the free-flying camera reference (scenarios/paper_common.py: λ = 5 s⁻¹, Δt = 40 ms).
@@ -41,6 +41,11 @@ NEAR_GOAL_CRITERIA = OutcomeCriteria(
     divergence_floor_px=30.0,
     max_translation=0.3,
 )  # m, distance of the planar target's centre along the optical axis
+
+
+#: Rendered-feature tolerances (px, m, rad, dead twist) of the near-goal cases: sub-pixel
+#: detection noise through an ill-conditioned L̂⁺ keeps the camera moving by millimetres.
+RENDERED_NEAR_GOAL = (1.5, 3e-3, math.radians(0.25), 1e-3)
 
 
 def _paper_scenario(
@@ -75,7 +80,7 @@ def _paper_scenario(
         hold_convergence=True,
         # rendered features: ~0.1 px detection noise through the ill-conditioned L̂⁺ of this
         # layout (μ_i ≈ 3–6) keeps the camera jittering ~1–2 mm around the goal
-        rendered_tolerance=(1.5, 3e-3, math.radians(0.25)),
+        rendered_tolerance=RENDERED_NEAR_GOAL,
     )
 
 
@@ -203,6 +208,7 @@ def planar_normals() -> list[Scenario]:
                 criteria=NEAR_GOAL_CRITERIA,
                 expected=expected,
                 hold_convergence=True,
+                rendered_tolerance=RENDERED_NEAR_GOAL,
             )
         )
     return out
@@ -212,9 +218,7 @@ def planar_normals() -> list[Scenario]:
 def ibvs_demo() -> list[Scenario]:
     target = planar_dot_target()
     T_world_cam_star = default_T_world_cam()
-    T_world_target = T_world_cam_star @ invert(
-        __import__("sim.targets", fromlist=["T_target_cam_facing"]).T_target_cam_facing(0.6)
-    )
+    T_world_target = T_world_cam_star @ invert(T_target_cam_facing(0.6))
     out = []
     for depth, dname in ((ExactDepth(), "exact"), (ConstantDepth(1.0), "constant")):
         for choice in InteractionChoice:

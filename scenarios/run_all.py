@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     lines = [
         "Every robot scenario, prediction before the run vs what the simulated Panda did "
         f"(`uv run scenarios/run_all.py{' --ideal-only' if args.ideal_only else ''}`; "
-        "outcome @ iteration; 'left the goal' = first iteration with ‖t‖ > 5 × its initial "
+        "outcome @ iteration; 'left the goal' = first iteration with ‖t‖ > 10 × its initial "
         "value; 20 ms control period):",
         "",
         "| " + " | ".join(head) + " |",

@@ -48,6 +48,7 @@ from controllers.outcome import (
     MonitorState,
     Outcome,
     OutcomeCriteria,
+    departure_iteration,
     finish,
     update,
 )
@@ -107,9 +108,9 @@ class Scenario:
     #: Run the whole horizon: convergence counts only if it still holds at the last step (a
     #: locally unstable equilibrium first *looks* converged: the unstable mode starts tiny).
     hold_convergence: bool = False
-    #: Convergence tolerances with rendered features (px, m, rad): detection noise (~0.05 px
-    #: per point) sets a floor that the ideal-feature tolerances would never reach.
-    rendered_tolerance: tuple[float, float, float] = (0.5, 1e-3, math.radians(0.05))
+    #: Tolerances with rendered features (px, m, rad, twist): detection noise sets a floor that
+    #: the ideal-feature tolerances (convergence, and the dead twist of a stall) never reach.
+    rendered_tolerance: tuple[float, float, float, float] = (0.5, 1e-3, math.radians(0.05), 1e-4)
 
 
 @dataclass(frozen=True)
@@ -210,12 +211,13 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     noise_px = scn.noise_px if opts.noise_px is None else float(opts.noise_px)
     criteria = replace(scn.criteria, max_iterations=steps)
     if not opts.ideal_features:
-        px, m, rad = scn.rendered_tolerance
+        px, m, rad, twist = scn.rendered_tolerance
         criteria = replace(
             criteria,
             feature_tol_px=max(criteria.feature_tol_px, px),
             translation_tol=max(criteria.translation_tol, m),
             rotation_tol=max(criteria.rotation_tol, rad),
+            twist_dead=max(criteria.twist_dead, twist),
         )
     say = (lambda *a: None) if opts.quiet else print
     out = Path(opts.out)
@@ -450,20 +452,6 @@ def observed_stable(outcome: Outcome) -> bool | None:
     return None
 
 
-#: The camera has *left* the goal once its translation error exceeds this multiple of the
-#: initial one (a divergence-time measure that does not depend on the stopping rule).
-DEPARTURE_FACTOR = 5.0
-
-
-def departure_iteration(trace: Trace, factor: float = DEPARTURE_FACTOR) -> int | None:
-    """First iteration at which ‖t‖ > ``factor`` × ‖t‖ at iteration 0 (None: never)."""
-    t = np.linalg.norm(trace.translation_error, axis=1)
-    if len(t) == 0:
-        return None
-    above = np.flatnonzero(t > factor * t[0])
-    return int(above[0]) if len(above) else None
-
-
 def _final(trace: Trace, key: str) -> float:
     arr = getattr(trace, key)
     if len(arr) == 0:
@@ -511,7 +499,7 @@ def _summary(scn, opts, setup: Setup, state, trace, timings, interrupted, error_
             "at_100": float(fe[100]) if len(fe) > 100 else None,
             "final": float(fe[-1]) if len(fe) else None,
         },
-        "departure_iteration": departure_iteration(trace),
+        "departure_iteration": departure_iteration(np.linalg.norm(trace.translation_error, axis=1)),
         "final_translation_error_mm": 1e3 * _final(trace, "translation_error"),
         "final_rotation_error_deg": math.degrees(_final(trace, "rotation_error")),
         "final_twist_norm": _final(trace, "twist"),

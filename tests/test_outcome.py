@@ -140,3 +140,13 @@ def test_series_matches_fold():
 def test_bad_criteria(kw):
     with pytest.raises(InvalidInputError):
         OutcomeCriteria(**kw)
+
+
+def test_departure_iteration_single_and_batch():
+    from controllers.outcome import departure_iteration
+
+    t = np.array([1.0, 0.5, 3.0, 10.5, 20.0])
+    assert departure_iteration(t) == 3
+    assert departure_iteration(t, factor=2.0) == 2
+    assert departure_iteration(np.ones(5)) is None
+    np.testing.assert_array_equal(departure_iteration(np.stack([t, np.ones(5)])), [3, -1])
