@@ -1,10 +1,11 @@
 """Benchmark of the closed loop: per-step cost breakdown and loop rate vs render-only rate.
 
-Runs, in one process and one go: (1) the render-only frame rate of the wrist camera (the
-baseline: nothing but ``render_wrist`` after each physics step), (2) the full loop without
-recording, (3) the full loop with the Rerun recording. Prints the per-step breakdown
-(render, extract, control, Pinocchio, physics, logging) and each loop's rate as a fraction
-of the render-only rate (goal: ≥ 85 %, i.e. everything but rendering ≤ 15 % of a step).
+Runs, in one process and one go: the full loop without recording, with the Rerun recording
+from a worker thread and from the loop itself, and the render-only baseline (nothing but
+``render_wrist``, replayed along the joint path of the first loop run: the same images).
+Prints the per-step breakdown (render, extract, control, Pinocchio, physics, logging) and
+each loop's rate as a fraction of the render-only rate (goal: ≥ 85 %, i.e. everything but
+rendering ≤ 15 % of a step).
 With ``--readme`` the table is written into README.md (block "loop-speed").
 
 Usage: uv run scenarios/bench_loop.py [--steps N] [--readme]
@@ -20,33 +21,32 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.kinematics import inverse_kinematics
 from scenarios.readme_blocks import write_block
 from scenarios.robot_cases import ibvs_demo
-from scenarios.runner import RunOptions, build_kinematics, run
-from sim.scene import Q_READY
+from scenarios.runner import RunOptions, run
 from sim.world import World, WorldConfig
 
 STAGES = ("render", "extract", "control", "kinematics", "physics", "record")
 
 
-def render_only_ms(scn, steps: int) -> float:
-    """Median time of one wrist render (after a physics step) at the scenario's camera."""
-    kin = build_kinematics()
-    q = inverse_kinematics(kin, scn.T_world_cam_star, Q_READY)
+def render_only_ms(scn, q_path: np.ndarray) -> float:
+    """Mean time of one wrist render along the joint path ``q_path`` (k, 7) of a loop run:
+    the same images the loop rendered, and nothing else."""
     with World(
-        WorldConfig(target=scn.target, T_world_target=scn.T_world_target, q0=q, camera=scn.camera)
+        WorldConfig(
+            target=scn.target, T_world_target=scn.T_world_target, q0=q_path[0], camera=scn.camera
+        )
     ) as world:
-        world.reset(q)
-        world.render_wrist()
+        for q in q_path[:10]:  # warm-up: GL context, shaders, texture upload
+            world.reset(q)
+            world.render_wrist()
         times = []
-        qdot = np.full(7, 0.02)
-        for k in range(steps):
-            world.step(qdot if (k // 20) % 2 == 0 else -qdot)
+        for q in q_path:
+            world.reset(q)
             t = time.perf_counter()
             world.render_wrist()
             times.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(times))
+    return 1e3 * float(np.mean(times))
 
 
 def main(argv=None) -> int:
@@ -55,12 +55,20 @@ def main(argv=None) -> int:
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = ap.parse_args(argv)
     scn = dataclasses.replace(ibvs_demo()[1], steps=args.steps, hold_convergence=True)
-    base = render_only_ms(scn, args.steps)
     rows = {}
+    q_path = None
     with tempfile.TemporaryDirectory() as tmp:
-        for label, record in (("loop, no recording", False), ("loop + Rerun recording", True)):
-            res = run(scn, RunOptions(out=Path(tmp), record=record, quiet=True))
+        variants = (
+            ("loop, no recording", False, True),
+            ("loop + recording (worker thread)", True, True),
+            ("loop + recording (in the loop)", True, False),
+        )
+        for label, record, threaded in variants:
+            opts = RunOptions(out=Path(tmp), record=record, record_threaded=threaded, quiet=True)
+            res = run(scn, opts)
             rows[label] = res.summary["timings"]
+            q_path = res.trace.q if q_path is None else q_path
+    base = render_only_ms(scn, q_path)
     lines = [
         f"Closed loop at {scn.camera.width}×{scn.camera.height}, rendered features, "
         f"{args.steps} steps of `{scn.name}` (`uv run scenarios/bench_loop.py`):",
@@ -77,8 +85,8 @@ def main(argv=None) -> int:
         lines.append(f"| {label} | {cells} | {whole:.2f} | {100 * base / whole:.0f} % |")
     lines += [
         "",
-        "Render-only is the median frame time; loop figures are means over the run (the whole "
-        "step also counts the bookkeeping between stages). Goal: ≥ 85 % of the render-only rate.",
+        "Means over the run; the whole step also counts the bookkeeping between stages. "
+        "Goal: ≥ 85 % of the render-only rate.",
     ]
     text = "\n".join(lines)
     print(text)

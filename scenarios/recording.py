@@ -165,6 +165,7 @@ class RunRecorder:
         jpeg_quality: int = 75,
         recording_name: str | None = None,
         target_plate: tuple[np.ndarray, tuple[float, float]] | None = None,
+        threaded: bool = True,
     ) -> None:
         path = Path(path)
         if path.suffix != ".rrd":
@@ -199,8 +200,10 @@ class RunRecorder:
         self.set_summary(summary_text)
         self._queue: queue.Queue[StepLog | None] = queue.Queue(maxsize=64)
         self._error: BaseException | None = None
-        self._worker = threading.Thread(target=self._work, name="rerun-recorder", daemon=True)
-        self._worker.start()
+        self._worker = None
+        if threaded:
+            self._worker = threading.Thread(target=self._work, name="rerun-recorder", daemon=True)
+            self._worker.start()
         self._closed = False
 
     # -- static content ------------------------------------------------------------------
@@ -267,7 +270,10 @@ class RunRecorder:
             raise ConfigurationError("log_step after close")
         if self._error is not None:
             raise self._error
-        self._queue.put(step)
+        if self._worker is None:
+            self._write(step)
+        else:
+            self._queue.put(step)
 
     def _work(self) -> None:
         while True:
@@ -284,7 +290,7 @@ class RunRecorder:
         rec.set_time("step", sequence=st.iteration)
         rec.set_time("sim_time", duration=st.time)
         if st.image is not None:
-            ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(st.image[..., ::-1]), self._jpeg)
+            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(st.image, cv2.COLOR_RGB2BGR), self._jpeg)
             if ok:
                 rec.log(
                     "world/camera/image/rgb",
@@ -362,8 +368,9 @@ class RunRecorder:
         if self._closed:
             return
         self._closed = True
-        self._queue.put(None)
-        self._worker.join()
+        if self._worker is not None:
+            self._queue.put(None)
+            self._worker.join()
         if self._error is None:
             self._send_columns()
             if self._trail:

@@ -122,6 +122,8 @@ class RunOptions:
     seed: int = 0
     ideal_features: bool = False
     record: bool = True
+    #: log from a worker thread (True) or in the control loop itself (False)
+    record_threaded: bool = True
     noise_px: float | None = None
     quiet: bool = False
 
@@ -134,7 +136,8 @@ class Trace:
     translation_error: np.ndarray  # (k, 3) m, camera in the desired camera frame
     rotation_error: np.ndarray  # (k, 3) θu rad
     twist: np.ndarray  # (k, 6) commanded (ν, ω), optical frame
-    qdot: np.ndarray  # (k, 7)
+    qdot: np.ndarray  # (k, 7) commanded joint velocities
+    q: np.ndarray  # (k, 7) joint positions at which each step was observed
     task_error_norm: np.ndarray  # (k,) ‖e‖
 
 
@@ -287,6 +290,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             rrd_path,
             app_id="ibvs_depth_robustness",
             recording_name=scn.name,
+            threaded=opts.record_threaded,
             target_plate=(scn.T_world_target, scn.target.plate_size),
             K=K.K,
             width=scn.camera.width,
@@ -304,7 +308,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     obs = world.reset(q0, render=not opts.ideal_features)
     detection = None
     state = MonitorState()
-    tr_fe, tr_t, tr_r, tr_v, tr_qd, tr_e = [], [], [], [], [], []
+    tr_fe, tr_t, tr_r, tr_v, tr_qd, tr_e, tr_q = [], [], [], [], [], [], []
     cost = dict.fromkeys(("render", "extract", "control", "kinematics", "physics", "record"), 0.0)
     timings["setup_s"] = time.perf_counter() - t_setup
     interrupted = False
@@ -364,6 +368,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             tr_r.append(r_err)
             tr_v.append(v)
             tr_qd.append(qdot)
+            tr_q.append(obs.q)
             tr_e.append(e_norm)
             if recorder is not None:
                 from scenarios.recording import StepLog
@@ -415,6 +420,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             rotation_error=np.asarray(tr_r, float).reshape(-1, 3),
             twist=np.asarray(tr_v, float).reshape(-1, 6),
             qdot=np.asarray(tr_qd, float).reshape(-1, 7),
+            q=np.asarray(tr_q, float).reshape(-1, 7),
             task_error_norm=np.asarray(tr_e, float),
         )
         timings.update(
