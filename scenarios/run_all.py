@@ -35,6 +35,30 @@ def _observed(s: dict) -> str:
     return f"{s['outcome']} @ {it}" if it is not None else s["outcome"]
 
 
+def format_cells(summary: dict) -> list[str]:
+    """The cells of one mode (ideal or rendered) of a scenario's row."""
+    agree = {True: "yes", False: "**no**", None: "n/a"}[summary["prediction_agrees"]]
+    return [
+        _observed(summary),
+        _g(summary["departure_iteration"], "d"),
+        f"{_g(summary['feature_error_px']['final'])} / {_g(summary['final_translation_error_mm'])}",
+        agree,
+    ]
+
+
+def format_row(script: str, scn, res: dict) -> str:
+    """One table row: the scenario, its prediction, then the cells of each mode run."""
+    first = next(iter(res.values()))
+    p = first["prediction"]
+    suff = p["sufficient"]
+    pred = f"{'stable' if p['stable'] else 'UNSTABLE'} ({p['max_real']:+.4f}; "
+    pred += f"{suff['margin']:.2f})" if suff else "n/a: K̂ ≠ K)"
+    cells = [f"`{scn.name}` ({script})", first["options"]["depth"], pred]
+    for summary in res.values():
+        cells += format_cells(summary)
+    return "| " + " | ".join(cells) + " |"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/all"))
@@ -69,22 +93,7 @@ def main(argv=None) -> int:
         "|" + "---|" * len(head),
     ]
     for script, scn, res in rows:
-        first = next(iter(res.values()))
-        p = first["prediction"]
-        suff = p["sufficient"]
-        pred = f"{'stable' if p['stable'] else 'UNSTABLE'} ({p['max_real']:+.4f}; "
-        pred += f"{suff['margin']:.2f})" if suff else "n/a: K̂ ≠ K)"
-        cells = [f"`{scn.name}` ({script})", first["options"]["depth"], pred]
-        for mode, _ in modes:
-            s = res[mode]
-            agree = {True: "yes", False: "**no**", None: "n/a"}[s["prediction_agrees"]]
-            cells += [
-                _observed(s),
-                _g(s["departure_iteration"], "d"),
-                f"{_g(s['feature_error_px']['final'])} / {_g(s['final_translation_error_mm'])}",
-                agree,
-            ]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(format_row(script, scn, res))
     text = "\n".join(lines)
     print()
     print(text)

@@ -15,3 +15,18 @@ def test_readme_shows_setup_and_run_commands():
     assert "uv run pytest" in text
     assert "uv run scenarios/paper_unstable.py" in text
     assert "pip install uv" in text
+
+
+def test_readme_robot_table_matches_ideal_runs(tmp_path):
+    """The ideal-feature cells of the README's robot table are what the runs give now."""
+    from scenarios.robot_cases import paper_stable, paper_unstable
+    from scenarios.run_all import format_cells
+    from scenarios.runner import RunOptions, run
+
+    block = read_block("robot")
+    assert block is not None
+    for factory in (paper_unstable, paper_stable):
+        scn = factory()[0]
+        s = run(scn, RunOptions(out=tmp_path, ideal_features=True, record=False, quiet=True))
+        row = next(line for line in block.splitlines() if line.startswith(f"| `{scn.name}` "))
+        assert " | ".join(format_cells(s.summary)) in row, (row, format_cells(s.summary))
