@@ -178,3 +178,14 @@ def test_no_false_dots_in_a_view_without_target(planar):
                       (640, 480))
     det = ex.detect(obs.image)
     assert det.status is DetectionStatus.UNMATCHED and det.n_candidates == 0
+
+
+def test_depth_image_gives_the_true_depth_of_each_dot(posts):
+    """render_depth: metric Z along the optical axis at each dot's pixel equals its true depth."""
+    tgt = posts.config.target
+    _go(posts, posts.T_world_target @ tgt.T_target_cam_reference)
+    depth = posts.render_depth()
+    proj = posts.project_target()
+    assert depth.shape == (480, 640)
+    for (u, v), z in zip(proj.pixels, proj.depths):
+        assert abs(float(depth[round(v), round(u)]) - z) < 2e-3, (u, v, z)
