@@ -54,7 +54,8 @@ def grids(step_deg: float) -> tuple[np.ndarray, np.ndarray]:
     return g, g
 
 
-#: thresholds of the paper's Fig. 1 statements, fixed before the layout search was run:
+#: thresholds of the paper's Fig. 1 statements, fixed before the random-layout search was run
+#: (but after the hand layouts had been seen):
 #: "only slightly modifies" = fewer than CHANGE_SLIGHT of the cells change class (3 → 4 points);
 #: "an important red region" remains = at least RED_IMPORTANT of the cells unstable (16 points).
 CHANGE_SLIGHT = 0.10

@@ -76,7 +76,7 @@ def cheap_rows(out: Path | None = None) -> list[str]:
             f"{100 * ci['cells_changed_fraction']:.1f} % of cells change "
             f"(stable {100 * L['a_3']['stable']:.1f} → {100 * L['c_4']['stable']:.1f} %)",
             _yn(ci["holds"]) + f" ('slightly' = < {100 * ci['threshold']:.0f} % of the cells, "
-            "fixed before the layout search)",
+            "set for the random-layout search after this hand layout was seen: weigh it so)",
             cmd1,
         ),
         _row(
