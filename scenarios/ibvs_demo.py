@@ -2,7 +2,7 @@
 CURRENT and MEAN interaction matrices.
 
 Usage: uv run scenarios/ibvs_demo.py [--out DIR] [--steps N] [--seed S]
-       [--ideal-features] [--noise σ] [--no-record] [--only NAME]
+       [--ideal-features] [--noise σ] [--no-record] [--image-every N] [--only NAME]
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 

@@ -2,7 +2,7 @@
 longer stable).
 
 Usage: uv run scenarios/paper_stable_intrinsics.py [--out DIR] [--steps N] [--seed S]
-       [--ideal-features] [--noise σ] [--no-record] [--only NAME]
+       [--ideal-features] [--noise σ] [--no-record] [--image-every N] [--only NAME]
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 

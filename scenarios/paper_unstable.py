@@ -2,7 +2,7 @@
 looks stable at first, then diverges.
 
 Usage: uv run scenarios/paper_unstable.py [--out DIR] [--steps N] [--seed S]
-       [--ideal-features] [--noise σ] [--no-record] [--only NAME]
+       [--ideal-features] [--noise σ] [--no-record] [--image-every N] [--only NAME]
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 

@@ -1,7 +1,7 @@
 """The paper's unstable case with σ = 1 px image noise (Fig. 4): divergence comes sooner.
 
 Usage: uv run scenarios/paper_unstable_noise.py [--out DIR] [--steps N] [--seed S]
-       [--ideal-features] [--noise σ] [--no-record] [--only NAME]
+       [--ideal-features] [--noise σ] [--no-record] [--image-every N] [--only NAME]
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 

@@ -2,7 +2,7 @@
 layout's stability map (converges), one in the red region (diverges).
 
 Usage: uv run scenarios/planar_normals.py [--out DIR] [--steps N] [--seed S]
-       [--ideal-features] [--noise σ] [--no-record] [--only NAME]
+       [--ideal-features] [--noise σ] [--no-record] [--image-every N] [--only NAME]
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 

@@ -17,7 +17,9 @@ Entity paths (hierarchical, as in Rerun's own examples):
     plots/prediction                 Re eig(Q), six constant lines for reference
     summary                          prediction and outcome (Markdown)
 
-Timelines: ``step`` (iteration) and ``sim_time`` (simulated seconds). Logging runs in a
+Timelines: ``step`` (iteration) and ``sim_time`` (simulated seconds). The wrist image is
+logged every ``image_every`` steps (JPEG, default every 2nd: a 600-step run stays a few MB);
+everything else every step. Logging runs in a
 worker thread so the control loop only hands over arrays; :meth:`RunRecorder.close` (also on
 an exception or Ctrl-C, via the context manager) drains the queue and flushes the file.
 """
@@ -166,6 +168,7 @@ class RunRecorder:
         recording_name: str | None = None,
         target_plate: tuple[np.ndarray, tuple[float, float]] | None = None,
         threaded: bool = True,
+        image_every: int = 2,
     ) -> None:
         path = Path(path)
         if path.suffix != ".rrd":
@@ -200,6 +203,9 @@ class RunRecorder:
         self.set_summary(summary_text)
         self._queue: queue.Queue[StepLog | None] = queue.Queue(maxsize=64)
         self._error: BaseException | None = None
+        if image_every < 1:
+            raise ConfigurationError(f"image_every must be ≥ 1, got {image_every}")
+        self._image_every = int(image_every)
         self._worker = None
         if threaded:
             self._worker = threading.Thread(target=self._work, name="rerun-recorder", daemon=True)
@@ -289,7 +295,7 @@ class RunRecorder:
         rec = self._rec
         rec.set_time("step", sequence=st.iteration)
         rec.set_time("sim_time", duration=st.time)
-        if st.image is not None:
+        if st.image is not None and st.iteration % self._image_every == 0:
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(st.image, cv2.COLOR_RGB2BGR), self._jpeg)
             if ok:
                 rec.log(

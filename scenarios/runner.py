@@ -124,6 +124,8 @@ class RunOptions:
     record: bool = True
     #: log from a worker thread (True) or in the control loop itself (False)
     record_threaded: bool = True
+    #: log the wrist image every this many steps (JPEG)
+    image_every: int = 2
     noise_px: float | None = None
     quiet: bool = False
 
@@ -291,6 +293,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             app_id="ibvs_depth_robustness",
             recording_name=scn.name,
             threaded=opts.record_threaded,
+            image_every=opts.image_every,
             target_plate=(scn.T_world_target, scn.target.plate_size),
             K=K.K,
             width=scn.camera.width,
@@ -582,6 +585,12 @@ def argument_parser(description: str, default_steps: int) -> argparse.ArgumentPa
     )
     p.add_argument("--no-record", action="store_true", help="do not write the .rrd recording")
     p.add_argument("--noise", type=float, default=None, help="Gaussian pixel noise σ (px)")
+    p.add_argument(
+        "--image-every",
+        type=int,
+        default=2,
+        help="record the wrist image every N steps (default 2)",
+    )
     return p
 
 
@@ -593,6 +602,7 @@ def options_from_args(args: argparse.Namespace) -> RunOptions:
         ideal_features=args.ideal_features,
         record=not args.no_record,
         noise_px=args.noise,
+        image_every=args.image_every,
     )
 
 

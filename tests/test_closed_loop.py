@@ -131,7 +131,8 @@ def test_rendered_features_in_the_loop_and_recording(tmp_path):
         assert expected in paths, (expected, sorted(paths))
     summary = json.loads(res.json_path.read_text())
     assert summary["outcome"] == "converged" and summary["prediction"]["stable"] is True
-    assert res.rrd_path.stat().st_size < 5e6
+    # JPEG images every 2nd step: a 600-step run stays a few MB (meshes ~1 MB once)
+    assert res.rrd_path.stat().st_size < 1.5e6 + 9e3 * len(res.trace.feature_error_px)
 
 
 @pytest.mark.render
