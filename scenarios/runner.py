@@ -540,17 +540,8 @@ def _console_summary(s: dict) -> str:
 
 
 def _markdown(scn, prediction, state, trace, error_text) -> str:
-    lines = [
-        f"# {scn.name}",
-        "",
-        scn.description,
-        "",
-        "## Prediction (analysis at s = s*)",
-        "",
-        "```",
-        prediction.summary(),
-        "```",
-    ]
+    """The recording's summary: the observation first (once known), then the prediction."""
+    lines = [f"# {scn.name}", "", scn.description, ""]
     if state is not None:
         observed = observed_stable(state.outcome)
         agree = {True: "agrees", False: "DISAGREES", None: "n/a"}[
@@ -558,17 +549,19 @@ def _markdown(scn, prediction, state, trace, error_text) -> str:
         ]
         fe = trace.feature_error_px
         lines += [
-            "",
             "## Observation",
             "",
             f"- outcome: **{state.outcome.value}** at iteration {state.outcome_iteration}",
             f"- ‖s − s*‖ final: {fe[-1]:.3g} px (min {np.nanmin(fe):.3g} px)"
             if len(fe) and np.isfinite(fe).any()
             else "- no features",
-            f"- prediction vs observation: **{agree}**",
+            f"- prediction ({'stable' if prediction.stable else 'UNSTABLE'}) vs observation: "
+            f"**{agree}**",
+            "",
         ]
         if error_text:
-            lines.append(f"- error: {error_text}")
+            lines.insert(-1, f"- error: {error_text}")
+    lines += ["## Prediction (analysis at s = s*)", "", "```", prediction.summary(), "```"]
     return "\n".join(lines)
 
 
