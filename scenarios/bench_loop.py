@@ -49,29 +49,46 @@ def render_only_ms(scn, q_path: np.ndarray) -> float:
     return 1e3 * float(np.mean(times))
 
 
+VARIANTS = (
+    ("loop, no recording", False, True),
+    ("loop + recording (worker thread)", True, True),
+    ("loop + recording (in the loop)", True, False),
+)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved repetitions (median)")
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = ap.parse_args(argv)
     scn = dataclasses.replace(ibvs_demo()[1], steps=args.steps, hold_convergence=True)
-    rows = {}
-    q_path = None
+    # interleaved rounds: every variant and the baseline once per round, so that the machine's
+    # load drifts hit all of them alike; each figure is the median over the rounds
+    timings = {label: [] for label, _, _ in VARIANTS}
+    ratios = {label: [] for label, _, _ in VARIANTS}
+    bases = []
     with tempfile.TemporaryDirectory() as tmp:
-        variants = (
-            ("loop, no recording", False, True),
-            ("loop + recording (worker thread)", True, True),
-            ("loop + recording (in the loop)", True, False),
-        )
-        for label, record, threaded in variants:
-            opts = RunOptions(out=Path(tmp), record=record, record_threaded=threaded, quiet=True)
-            res = run(scn, opts)
-            rows[label] = res.summary["timings"]
-            q_path = res.trace.q if q_path is None else q_path
-    base = render_only_ms(scn, q_path)
+        for _ in range(args.rounds):
+            q_path = None
+            round_t = {}
+            for label, record, threaded in VARIANTS:
+                opts = RunOptions(
+                    out=Path(tmp), record=record, record_threaded=threaded, quiet=True
+                )
+                res = run(scn, opts)
+                round_t[label] = res.summary["timings"]
+                q_path = res.trace.q if q_path is None else q_path
+            base = render_only_ms(scn, q_path)
+            bases.append(base)
+            for label, t in round_t.items():
+                timings[label].append(t)
+                ratios[label].append(base / t["loop_ms_per_step"])
+    base = float(np.median(bases))
     lines = [
         f"Closed loop at {scn.camera.width}×{scn.camera.height}, rendered features, "
-        f"{args.steps} steps of `{scn.name}` (`uv run scenarios/bench_loop.py`):",
+        f"{args.steps} steps of `{scn.name}`, median of {args.rounds} interleaved rounds "
+        "(`uv run scenarios/bench_loop.py`):",
         "",
         "| per step (ms) | " + " | ".join(STAGES) + " | whole step | rate vs render-only |",
         "|---|" + "---|" * (len(STAGES) + 2),
@@ -79,13 +96,15 @@ def main(argv=None) -> int:
         + " | ".join("—" for _ in STAGES[1:])
         + f" | {base:.2f} | 100 % |",
     ]
-    for label, t in rows.items():
-        whole = t["loop_ms_per_step"]
-        cells = " | ".join(f"{t[f'{s}_ms_per_step']:.2f}" for s in STAGES)
-        lines.append(f"| {label} | {cells} | {whole:.2f} | {100 * base / whole:.0f} % |")
+    for label, ts in timings.items():
+        med = {k: float(np.median([t[k] for t in ts])) for k in ts[0]}
+        cells = " | ".join(f"{med[f'{s}_ms_per_step']:.2f}" for s in STAGES)
+        rate = 100 * float(np.median(ratios[label]))
+        lines.append(f"| {label} | {cells} | {med['loop_ms_per_step']:.2f} | {rate:.0f} % |")
     lines += [
         "",
-        "Means over the run; the whole step also counts the bookkeeping between stages. "
+        "Means over each run, medians over the rounds; the whole step also counts the "
+        "bookkeeping between stages; the rate is the median of the per-round ratios. "
         "Goal: ≥ 85 % of the render-only rate.",
     ]
     text = "\n".join(lines)
