@@ -103,3 +103,48 @@ def as_transform(T: np.ndarray, name: str = "T") -> np.ndarray:
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise InvalidInputError(f"{name}: rotation block is not a proper rotation matrix:\n{R}")
     return T
+
+
+def so3_log_batch(R: np.ndarray) -> np.ndarray:
+    """θu (..., 3) of rotations R (..., 3, 3); so3_log for the few near θ = π."""
+    R = np.asarray(R, dtype=float)
+    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(cos)
+    a = 0.5 * np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        axis=-1,
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(th < 1e-6, 1.0, th / np.sin(th))
+    out = a * scale[..., None]
+    near_pi = np.pi - th <= 1e-4
+    if np.any(near_pi):
+        flat_R = R.reshape(-1, 3, 3)
+        flat = out.reshape(-1, 3)
+        for i in np.flatnonzero(near_pi.reshape(-1)):
+            flat[i] = so3_log(flat_R[i])
+        out = flat.reshape(out.shape)
+    return out
+
+
+def se3_exp_batch(xi: np.ndarray) -> np.ndarray:
+    """exp(ξ^) (B, 4, 4) of twists ξ = (ν, ω) (B, 6): se3_exp, vectorized."""
+    xi = np.asarray(xi, dtype=float)
+    v, w = xi[:, :3], xi[:, 3:]
+    th = np.linalg.norm(w, axis=1)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
+    c = np.where(small, 1.0 / 6.0 - th**2 / 120.0, (ths - np.sin(ths)) / ths**3)
+    W = np.zeros((xi.shape[0], 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    W2 = W @ W
+    eye = np.eye(3)
+    T = np.zeros((xi.shape[0], 4, 4))
+    T[:, :3, :3] = eye + a[:, None, None] * W + b[:, None, None] * W2
+    V = eye + b[:, None, None] * W + c[:, None, None] * W2
+    T[:, :3, 3] = np.einsum("bij,bj->bi", V, v)
+    T[:, 3, 3] = 1.0
+    return T

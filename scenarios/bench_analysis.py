@@ -23,7 +23,7 @@ from controllers.maps import planar_stability_map, planar_stability_map_loop
 from controllers.paper import load_paper_layout
 from scenarios import fig1_planar_maps as f1
 from scenarios import paper_common as pc
-from sim.free_camera import simulate, simulate_batch
+from scenarios.free_camera import simulate, simulate_batch
 
 
 def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:

@@ -25,7 +25,7 @@ from controllers.outcome import Outcome, departure_iteration
 from controllers.paper import load_paper_layout
 from controllers.stability import predict
 from scenarios import paper_common as pc
-from sim.free_camera import simulate, simulate_batch
+from scenarios.free_camera import simulate, simulate_batch
 
 DIVERGING = {Outcome.DIVERGED, Outcome.LOCAL_MINIMUM, Outcome.FEATURES_LOST}
 

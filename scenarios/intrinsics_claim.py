@@ -24,7 +24,7 @@ from controllers.camera import normalized_to_pixels
 from controllers.paper import load_paper_layout
 from controllers.stability import closed_loop_eigenvalues
 from scenarios import paper_common as pc
-from sim.free_camera import simulate
+from scenarios.free_camera import simulate
 
 PARAMS = ("fx", "fy", "cx", "cy")
 

@@ -22,7 +22,7 @@ import numpy as np
 from controllers.outcome import DEPARTURE_FACTOR, OutcomeCriteria
 from controllers.outcome import departure_iteration as outcome_departure
 from controllers.paper import PaperLayout
-from sim.free_camera import FreeCameraConfig, FreeCameraRun, FreeCameraScene, initial_pose
+from scenarios.free_camera import FreeCameraConfig, FreeCameraRun, FreeCameraScene, initial_pose
 
 LAM = 5.0
 DT = 0.04

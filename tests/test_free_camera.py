@@ -1,4 +1,4 @@
-"""Tests of the free-flying camera simulator (sim/free_camera.py)."""
+"""Tests of the free-flying camera simulator (scenarios/free_camera.py)."""
 
 from __future__ import annotations
 
@@ -7,16 +7,14 @@ import pytest
 
 from controllers.camera import Intrinsics
 from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
-from controllers.lie import se3_exp, so3_log
+from controllers.lie import se3_exp, se3_exp_batch, so3_log, so3_log_batch
 from controllers.outcome import Outcome, OutcomeCriteria
-from sim.free_camera import (
+from scenarios.free_camera import (
     FreeCameraConfig,
     FreeCameraScene,
     initial_pose,
-    se3_exp_batch,
     simulate,
     simulate_batch,
-    so3_log_batch,
 )
 
 K = Intrinsics.from_fovy(45.0, 640, 480)

@@ -13,7 +13,7 @@ from controllers.outcome import Outcome
 from controllers.paper import load_paper_layout
 from controllers.stability import predict
 from scenarios import paper_common as pc
-from sim.free_camera import simulate, simulate_batch
+from scenarios.free_camera import simulate, simulate_batch
 
 
 @pytest.fixture(scope="module")

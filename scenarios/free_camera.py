@@ -1,5 +1,8 @@
 """Free-flying camera IBVS simulator (section IV-C of the paper): pure numpy, no MuJoCo.
 
+The paper's own setting, beside the robot: an ideal camera world *and* the IBVS loop that
+drives it, so it lives with the other loops in ``scenarios/`` (``sim/`` knows nothing of IBVS).
+
 World frame = the desired camera frame (optical: x right, y down, z forward). The target is
 a set of n 3-D points X_i (n, 3) in that frame; at the desired pose they project to s*.
 The camera pose T_w_c (4×4) integrates the commanded body twist each iteration (period Δt):
@@ -31,7 +34,7 @@ from controllers.camera import Intrinsics, normalized_to_pixels, pixels_to_norma
 from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
 from controllers.ibvs import ConstantGain, IBVSLaw
 from controllers.interaction import as_depths, interaction_matrix, pseudo_inverse
-from controllers.lie import se3_exp, so3_log
+from controllers.lie import se3_exp, se3_exp_batch, so3_log_batch
 from controllers.outcome import (
     MonitorSample,
     MonitorState,
@@ -174,51 +177,6 @@ class FreeCameraRun:
             "twist_final": float(np.linalg.norm(self.v[-1])),
             "task_error_final": float(np.linalg.norm(self.e[-1])),
         }
-
-
-def so3_log_batch(R: np.ndarray) -> np.ndarray:
-    """θu (..., 3) of rotations R (..., 3, 3); lie.so3_log for the few near θ = π."""
-    R = np.asarray(R, dtype=float)
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    th = np.arccos(cos)
-    a = 0.5 * np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
-        axis=-1,
-    )
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(th < 1e-6, 1.0, th / np.sin(th))
-    out = a * scale[..., None]
-    near_pi = np.pi - th <= 1e-4
-    if np.any(near_pi):
-        flat_R = R.reshape(-1, 3, 3)
-        flat = out.reshape(-1, 3)
-        for i in np.flatnonzero(near_pi.reshape(-1)):
-            flat[i] = so3_log(flat_R[i])
-        out = flat.reshape(out.shape)
-    return out
-
-
-def se3_exp_batch(xi: np.ndarray) -> np.ndarray:
-    """exp(ξ^) (B, 4, 4) of twists ξ = (ν, ω) (B, 6): lie.se3_exp, vectorized."""
-    xi = np.asarray(xi, dtype=float)
-    v, w = xi[:, :3], xi[:, 3:]
-    th = np.linalg.norm(w, axis=1)
-    small = th < 1e-8
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
-    c = np.where(small, 1.0 / 6.0 - th**2 / 120.0, (ths - np.sin(ths)) / ths**3)
-    W = np.zeros((xi.shape[0], 3, 3))
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    W2 = W @ W
-    eye = np.eye(3)
-    T = np.zeros((xi.shape[0], 4, 4))
-    T[:, :3, :3] = eye + a[:, None, None] * W + b[:, None, None] * W2
-    V = eye + b[:, None, None] * W + c[:, None, None] * W2
-    T[:, :3, 3] = np.einsum("bij,bj->bi", V, v)
-    T[:, 3, 3] = 1.0
-    return T
 
 
 def simulate(scene: FreeCameraScene, T0: np.ndarray, config: FreeCameraConfig) -> FreeCameraRun:
