@@ -160,7 +160,6 @@ class DotExtractor:
         self._pair = np.unravel_index(np.argmax(d), d.shape)
         self._ref_rms = float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean()))
         self._max_area = config.max_area_fraction * width * height
-        self._kernel_cache: dict[int, np.ndarray] = {}
 
     @property
     def n_points(self) -> int:
