@@ -105,6 +105,7 @@ def paper_unstable() -> list[Scenario]:
             "Paper IV-C unstable case: z = (0.94, 0.85, 0.94, 0.85, 0.95, 0.94) m, "
             "uniform ẑ = 0.91 m "
             "(max error 8 %, one positive eigenvalue), start ~1 mm / ~1° away.",
+            expected=Outcome.DIVERGED,
         )
     ]
 

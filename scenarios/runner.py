@@ -608,11 +608,17 @@ def main(scenarios: Callable[[], list[Scenario]], description: str, argv=None) -
     )
     args = parser.parse_args(argv)
     opts = options_from_args(args)
+    recordings = []
     for scn in probe:
         if args.only and scn.name != args.only:
             continue
         res = run(scn, opts)
         print(f"   → {res.json_path}" + (f", {res.rrd_path}" if res.rrd_path else ""))
-    if opts.record:
-        print(f"Open a recording with:  uv run rerun {opts.out}/<name>.rrd")
+        if res.rrd_path is not None:
+            recordings.append(str(res.rrd_path))
+    if recordings:
+        print(
+            f"Open the recording{'s' if len(recordings) > 1 else ''} with:  uv run rerun "
+            + " ".join(recordings)
+        )
     return 0

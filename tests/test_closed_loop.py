@@ -48,7 +48,7 @@ def test_paper_unstable_case_diverges_after_a_slow_start(unstable_run):
     res = unstable_run
     assert not res.prediction.stable and res.prediction.n_unstable == 1
     assert not res.prediction.sufficient.holds
-    assert res.outcome in (Outcome.DIVERGED, Outcome.LOCAL_MINIMUM)
+    assert res.outcome is Outcome.DIVERGED  # with this gain and start (see the gain study)
     assert observed_stable(res.outcome) is False and res.summary["prediction_agrees"] is True
     fe = res.trace.feature_error_px
     t = np.linalg.norm(res.trace.translation_error, axis=1)
