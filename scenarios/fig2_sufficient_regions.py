@@ -333,6 +333,25 @@ def run_all(res2: int = 301, res3: int = 121, seed: int = SEED) -> dict:
     return out
 
 
+def _draw_layout(ax, lay, j: int) -> None:
+    """The image layout (500×500 px, v down) with each point's number and assumed depth."""
+    ax.scatter(lay.pixels[:, 0], lay.pixels[:, 1], c="k", s=14)
+    for i, (u, v) in enumerate(lay.pixels):
+        tag = " (j)" if i == j else ""
+        ax.annotate(
+            f"{i + 1}{tag} Ẑ={lay.z_hat[i]:.2f}",
+            (u, v),
+            xytext=(4, 4),
+            textcoords="offset points",
+            fontsize=8,
+        )
+    ax.set_xlim(0, 500)
+    ax.set_ylim(500, 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+
+
 def _plot(res: dict, out_dir: Path) -> list[Path]:
     import matplotlib
 
@@ -373,21 +392,7 @@ def _plot(res: dict, out_dir: Path) -> list[Path]:
     for col, key in enumerate(("hand_3", "search_3")):
         r, lay = regions[key], lays[key]
         ax = axes[0, col]
-        ax.scatter(lay.pixels[:, 0], lay.pixels[:, 1], c="k", s=14)
-        for i, (u, v) in enumerate(lay.pixels):
-            tag = " (j)" if i == r["j"] else ""
-            ax.annotate(
-                f"{i + 1}{tag} Ẑ={lay.z_hat[i]:.2f}",
-                (u, v),
-                xytext=(4, 4),
-                textcoords="offset points",
-                fontsize=8,
-            )
-        ax.set_xlim(0, 500)
-        ax.set_ylim(500, 0)
-        ax.set_aspect("equal")
-        ax.set_xlabel("u (px)")
-        ax.set_ylabel("v (px)")
+        _draw_layout(ax, lay, r["j"])
         ax.set_title(f"({'ab'[col]}) {key}: 3 image points", fontsize=9)
         lab = [i + 1 for i in range(3) if i != r["j"]]
         mo = r["mu_others"]
@@ -411,21 +416,7 @@ def _plot(res: dict, out_dir: Path) -> list[Path]:
     for row, key in enumerate(("hand_4", "search_4")):
         r, lay = regions[key], lays[key]
         ax = axes[row, 0]
-        ax.scatter(lay.pixels[:, 0], lay.pixels[:, 1], c="k", s=14)
-        for i, (u, v) in enumerate(lay.pixels):
-            tag = " (j)" if i == r["j"] else ""
-            ax.annotate(
-                f"{i + 1}{tag} Ẑ={lay.z_hat[i]:.2f}",
-                (u, v),
-                xytext=(4, 4),
-                textcoords="offset points",
-                fontsize=8,
-            )
-        ax.set_xlim(0, 500)
-        ax.set_ylim(500, 0)
-        ax.set_aspect("equal")
-        ax.set_xlabel("u (px)")
-        ax.set_ylabel("v (px)")
+        _draw_layout(ax, lay, r["j"])
         mo = r["mu_others"]
         ax.set_title(
             f"{key}: 4 points, μ = {', '.join(f'{m:.4f}' for m in mo)}\n"

@@ -35,6 +35,19 @@ import numpy as np
 from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
 
 
+def _unmatched(n: int, n_candidates: int) -> Detection:
+    """A detection that reports nothing: no unambiguous correspondence."""
+    nan = np.full((n, 2), np.nan)
+    return Detection(
+        nan,
+        np.zeros(n, bool),
+        DetectionStatus.UNMATCHED,
+        nan.copy(),
+        n_candidates,
+        np.zeros(n, bool),
+    )
+
+
 def _median(a: np.ndarray) -> float:
     """np.median of a 1-D array, without its per-call overhead (same value)."""
     k = a.size // 2
@@ -194,15 +207,7 @@ class DotExtractor:
         if not tracking:
             order = self._initial_order(centres)
             if order is None:
-                nan = np.full((n, 2), np.nan)
-                return Detection(
-                    nan,
-                    np.zeros(n, bool),
-                    DetectionStatus.UNMATCHED,
-                    nan.copy(),
-                    len(centres),
-                    np.zeros(n, bool),
-                )
+                return _unmatched(n, len(centres))
             pixels = centres[order]
             seen = np.ones(n, bool)
         else:
@@ -211,15 +216,7 @@ class DotExtractor:
             pixels, seen = self._track(centres, previous.tracked, previous.found)
             if seen.sum() < min(3, n):
                 # too few points to keep the correspondence: say so, re-initialise later
-                nan = np.full((n, 2), np.nan)
-                return Detection(
-                    nan,
-                    np.zeros(n, bool),
-                    DetectionStatus.UNMATCHED,
-                    nan.copy(),
-                    len(centres),
-                    np.zeros(n, bool),
-                )
+                return _unmatched(n, len(centres))
         tracked = pixels.copy()
         found = seen.copy()
         if previous is not None and previous.status is not DetectionStatus.UNMATCHED:
