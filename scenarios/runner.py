@@ -286,7 +286,8 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     recorder = None
     rrd_path = out / f"{scn.name}.rrd" if opts.record else None
     if rrd_path is not None:
-        from scenarios.recording import RunRecorder, robot_mesh_parts
+        # imported here: runs without a recording do not load Rerun
+        from scenarios.recording import RunRecorder, StepLog, robot_mesh_parts
 
         recorder = RunRecorder(
             rrd_path,
@@ -374,8 +375,6 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             tr_q.append(obs.q)
             tr_e.append(e_norm)
             if recorder is not None:
-                from scenarios.recording import StepLog
-
                 recorder.log_step(
                     StepLog(
                         iteration=k,
