@@ -237,10 +237,18 @@ class DotExtractor:
         """Sub-pixel centres (m, 2) of every dark, round blob fully inside the image."""
         return self._blobs(image, None)[0]
 
+    def _gate(self, last: np.ndarray) -> float:
+        """Tracking gate (px): a fraction of the smallest distance between points, capped."""
+        n = len(last)
+        d_pts = np.linalg.norm(last[:, None] - last[None], axis=-1) + np.eye(n) * 1e9
+        return min(self._cfg.max_gate, self._cfg.gate_fraction * float(d_pts.min()))
+
     def _search_window(self, previous: Detection) -> tuple[int, int, int, int]:
-        """(x0, y0, x1, y1): the previous positions' box, grown by gate + 3 dot radii."""
+        """(x0, y0, x1, y1): the previous positions' box, grown so that every dot the tracker
+        may match (seen points within the gate; lost ones within half a gate of their shifted
+        position, the shift being at most a gate) lies inside with its bright ring."""
         r = previous_radius(previous)
-        margin = math.ceil(self._cfg.max_gate + 3.0 * r + 4.0)
+        margin = math.ceil(1.5 * self._gate(previous.tracked) + 2.5 * r + 4.0)
         t = previous.tracked
         W, H = self._size
         x0 = max(math.floor(np.min(t[:, 0])) - margin, 0)
@@ -387,8 +395,7 @@ class DotExtractor:
         seen = np.zeros(n, bool)
         if len(centres) == 0:
             return pixels, seen
-        d_pts = np.linalg.norm(last[:, None] - last[None], axis=-1) + np.eye(n) * 1e9
-        gate = min(self._cfg.max_gate, self._cfg.gate_fraction * float(d_pts.min()))
+        gate = self._gate(last)
         used: set[int] = set()
         self._greedy(centres, last, np.flatnonzero(was_seen), gate, pixels, seen, used)
         lost = np.flatnonzero(~was_seen)
