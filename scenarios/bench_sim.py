@@ -10,8 +10,41 @@ import time
 
 import sim  # noqa: F401
 from scenarios.readme_blocks import write_block
+from sim.geometry import look_at_optical
+from sim.ik import solve_camera_ik
 from sim.perception import DotExtractor
+from sim.scene import Q_VIEW
+from sim.targets import T_target_cam_facing, default_posts_target, planar_dot_target
 from sim.world import World, WorldConfig
+
+
+def accuracy(target) -> tuple[float, float, int]:
+    """Mean and max |detected − projected| (px) over camera poses that see the whole target
+    (distances, rolls up to 0.8 rad, off-axis views), and the number of poses."""
+    import numpy as np
+
+    errs = []
+    with World(WorldConfig(target=target)) as world:
+        T_wt = world.T_world_target
+        ref = target.T_target_cam_reference
+        d = 0.9 if ref is None else float(ref[2, 3])
+        poses = [
+            T_wt @ T_target_cam_facing(dist, roll)
+            for dist, roll in [(d, 0.0), (d - 0.2, 0.3), (d + 0.15, -0.5), (d, 0.8)]
+        ]
+        for eye_t in [(0.15, 0.05, d), (-0.12, -0.1, d - 0.05), (0.0, -0.2, d + 0.05)]:
+            eye = T_wt[:3, :3] @ np.array(eye_t) + T_wt[:3, 3]
+            poses.append(look_at_optical(eye, T_wt[:3, 3], up=T_wt[:3, 1]))
+        for T in poses:
+            ik = solve_camera_ik(world.model, T, Q_VIEW, q_rest=Q_VIEW)
+            obs = world.reset(ik.q, render=True)
+            proj = world.project_target()
+            det = DotExtractor(proj.pixels, (obs.image.shape[1], obs.image.shape[0])).detect(
+                obs.image
+            )
+            errs.append(np.linalg.norm(det.pixels - proj.pixels, axis=1))
+    e = np.concatenate(errs)
+    return float(np.nanmean(e)), float(np.nanmax(e)), len(poses)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,6 +92,17 @@ def main(argv: list[str] | None = None) -> int:
     lines.append(f"| total | {total:.2f} | — |")
     lines.append("")
     lines.append(f"Final detection status: {det.status.value}.")
+    lines += [
+        "",
+        "Dot extraction vs the projection of the known 3-D points through K and the true "
+        "camera pose:",
+        "",
+        "| target | poses | mean error (px) | max error (px) |",
+        "|---|---|---|---|",
+    ]
+    for target in (planar_dot_target(), default_posts_target()):
+        mean, worst, n = accuracy(target)
+        lines.append(f"| {target.name} | {n} | {mean:.3f} | {worst:.3f} |")
     text = "\n".join(lines)
     print(text)
     if args.readme:
