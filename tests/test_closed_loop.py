@@ -174,3 +174,15 @@ def test_unknown_options_are_rejected(tmp_path):
 
         main(paper_stable, "x", ["--bogus"])
     assert math.isfinite(paper_stable()[0].gain.lam)
+
+
+@pytest.mark.parametrize("ideal_features", [True, False], ids=["ideal", "rendered"])
+def test_target_out_of_view_ends_with_features_lost(tmp_path, ideal_features):
+    """A start pose that does not see the whole target ends at once with a named outcome,
+    its summary written — never a wrong correspondence or a traceback."""
+    scn = dataclasses.replace(paper_stable()[0], initial_translation=(0.35, 0.0, 0.0), steps=50)
+    res = run(
+        scn, RunOptions(out=tmp_path, ideal_features=ideal_features, record=False, quiet=True)
+    )
+    assert res.outcome is Outcome.FEATURES_LOST and res.outcome_iteration == 0
+    assert json.loads(res.json_path.read_text())["outcome"] == "features_lost"
