@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -32,7 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from controllers.camera import Intrinsics, pixels_to_normalized
-from controllers.depth import DepthDistribution
+from controllers.depth import (
+    ConstantDepth,
+    DepthDistribution,
+    PerturbedDepth,
+    ScaledDepth,
+)
 from controllers.errors import ConfigurationError, IBVSError
 from controllers.ibvs import ConstantGain, Gain, IBVSLaw, InteractionChoice, TwistLimit
 from controllers.kinematics import (
@@ -583,7 +589,63 @@ def argument_parser(description: str, default_steps: int) -> argparse.ArgumentPa
         default=2,
         help="record the wrist image every N steps (default 2)",
     )
+    g = p.add_argument_group("what-if overrides of the scenario (the question of the paper)")
+    g.add_argument(
+        "--constant-depth", type=float, metavar="Z", help="assume every point at Z m (ẑ_i = Z)"
+    )
+    g.add_argument(
+        "--depth-scale",
+        type=float,
+        metavar="C",
+        help="assume c × the true depths (never changes stability, §III-A.2)",
+    )
+    g.add_argument(
+        "--depth-error",
+        type=float,
+        metavar="D",
+        help="assume the true depths with a seeded per-point error |ε_i| ≤ D",
+    )
+    g.add_argument("--gain", type=float, metavar="λ", help="constant gain λ (1/s)")
+    g.add_argument(
+        "--interaction",
+        choices=[c.value for c in InteractionChoice],
+        help="which L̂: desired, current or mean",
+    )
+    g.add_argument(
+        "--intrinsics",
+        type=float,
+        nargs=4,
+        metavar=("FX", "FY", "CX", "CY"),
+        help="K̂ = K with fx, fy, cx, cy multiplied by these factors",
+    )
     return p
+
+
+def apply_overrides(scn: Scenario, args: argparse.Namespace) -> Scenario:
+    """The scenario with the command line's what-if overrides (all optional)."""
+    changes: dict = {}
+    depths = [
+        a
+        for a in ("constant_depth", "depth_scale", "depth_error")
+        if getattr(args, a, None) is not None
+    ]
+    if len(depths) > 1:
+        raise ConfigurationError(f"choose one depth override, got {depths}")
+    if getattr(args, "constant_depth", None) is not None:
+        changes["depth"] = ConstantDepth(args.constant_depth)
+    if getattr(args, "depth_scale", None) is not None:
+        changes["depth"] = ScaledDepth(args.depth_scale)
+    if getattr(args, "depth_error", None) is not None:
+        changes["depth"] = PerturbedDepth.draw(scn.target.n_points, args.depth_error, args.seed)
+    if getattr(args, "gain", None) is not None:
+        changes["gain"] = ConstantGain(args.gain)
+    if getattr(args, "interaction", None) is not None:
+        changes["choice"] = InteractionChoice.parse(args.interaction)
+    if getattr(args, "intrinsics", None) is not None:
+        changes["intrinsics_factors"] = tuple(float(f) for f in args.intrinsics)
+    if changes:
+        changes["expected"] = None  # what the scenario was meant to show no longer applies
+    return replace(scn, **changes)
 
 
 def options_from_args(args: argparse.Namespace) -> RunOptions:
@@ -607,11 +669,17 @@ def main(scenarios: Callable[[], list[Scenario]], description: str, argv=None) -
     )
     args = parser.parse_args(argv)
     opts = options_from_args(args)
+    try:
+        selected = [apply_overrides(s, args) for s in probe if args.only in (None, s.name)]
+    except IBVSError as exc:
+        parser.error(str(exc))
     recordings = []
-    for scn in probe:
-        if args.only and scn.name != args.only:
-            continue
-        res = run(scn, opts)
+    for scn in selected:
+        try:
+            res = run(scn, opts)
+        except IBVSError as exc:  # bad set-up (e.g. an unreachable pose): say it, no traceback
+            print(f"{parser.prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 2
         print(f"   → {res.json_path}" + (f", {res.rrd_path}" if res.rrd_path else ""))
         if res.rrd_path is not None:
             recordings.append(str(res.rrd_path))

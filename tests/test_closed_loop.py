@@ -186,3 +186,24 @@ def test_target_out_of_view_ends_with_features_lost(tmp_path, ideal_features):
     )
     assert res.outcome is Outcome.FEATURES_LOST and res.outcome_iteration == 0
     assert json.loads(res.json_path.read_text())["outcome"] == "features_lost"
+
+
+def test_command_line_what_if_overrides(tmp_path):
+    from scenarios.runner import main
+
+    argv = ["--ideal-features", "--no-record", "--steps", "60", "--out", str(tmp_path)]
+    assert main(paper_stable, "x", [*argv, "--constant-depth", "0.95", "--gain", "5"]) == 0
+    s = json.loads((tmp_path / "paper_stable.json").read_text())
+    assert s["options"]["depth"] == "constant 0.95 m" and s["z_hat_star"] == [0.95] * 6
+    assert s["options"]["gain"] == "ConstantGain(lam=5.0)" and s["expected"] is None
+    assert main(paper_stable, "x", [*argv, "--intrinsics", "1.1", "1.1", "1", "1"]) == 0
+    s = json.loads((tmp_path / "paper_stable.json").read_text())
+    assert s["prediction"]["intrinsics_known"] is False
+    for bad in (
+        ["--constant-depth", "1", "--depth-scale", "2"],
+        ["--constant-depth", "-1"],
+        ["--interaction", "median"],
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main(paper_stable, "x", [*argv, *bad])
+        assert exc.value.code == 2
