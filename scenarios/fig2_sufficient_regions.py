@@ -333,6 +333,16 @@ def run_all(res2: int = 301, res3: int = 121, seed: int = SEED) -> dict:
     return out
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write (80 dpi) and close a figure; return its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
 def _draw_layout(ax, lay, j: int) -> None:
     """The image layout (500×500 px, v down) with each point's number and assumed depth."""
     ax.scatter(lay.pixels[:, 0], lay.pixels[:, 1], c="k", s=14)
@@ -406,11 +416,7 @@ def _plot(res: dict, out_dir: Path) -> list[Path]:
             lab,
         )
     axes[1, 1].legend(handles=legend, fontsize=7, loc="lower right")
-    fig.tight_layout()
-    p = out_dir / "fig2_three_points.png"
-    fig.savefig(p, dpi=80)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(fig, out_dir / "fig2_three_points.png"))
 
     fig, axes = plt.subplots(2, 4, figsize=(16, 8))
     for row, key in enumerate(("hand_4", "search_4")):
@@ -435,11 +441,7 @@ def _plot(res: dict, out_dir: Path) -> list[Path]:
                 lab,
             )
     axes[0, 3].legend(handles=legend, fontsize=7, loc="lower right")
-    fig.tight_layout()
-    p = out_dir / "fig2_four_points.png"
-    fig.savefig(p, dpi=80)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(fig, out_dir / "fig2_four_points.png"))
     return paths
 
 

@@ -402,9 +402,10 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             if state.outcome is not None:
                 break
             cost["extract"] += t1 - t0
-            world.step(qdot)
+            obs = world.step(qdot)
             t5 = time.perf_counter()
-            obs = world.observe(render=not opts.ideal_features)
+            if not opts.ideal_features:
+                obs = replace(obs, image=world.render_wrist())
             cost["physics"] += t5 - t4
             cost["render"] += time.perf_counter() - t5
     except KeyboardInterrupt:

@@ -202,7 +202,8 @@ class DotExtractor:
             raise ConfigurationError("faults with noise or random drops need an rng")
         n = self.n_points
         tracking = previous is not None and previous.status is not DetectionStatus.UNMATCHED
-        roi = self._search_window(previous) if tracking else None
+        gate = self._gate(previous.tracked) if tracking else math.nan
+        roi = self._search_window(previous, gate) if tracking else None
         centres, radii = self._blobs(image, roi)
         if not tracking:
             order = self._initial_order(centres)
@@ -213,7 +214,7 @@ class DotExtractor:
         else:
             if previous.tracked.shape != (n, 2):
                 raise ShapeMismatchError("previous detection is for another target")
-            pixels, seen = self._track(centres, previous.tracked, previous.found)
+            pixels, seen = self._track(centres, previous.tracked, previous.found, gate)
             if seen.sum() < min(3, n):
                 # too few points to keep the correspondence: say so, re-initialise later
                 return _unmatched(n, len(centres))
@@ -243,12 +244,12 @@ class DotExtractor:
         d_pts = np.linalg.norm(last[:, None] - last[None], axis=-1) + np.eye(n) * 1e9
         return min(self._cfg.max_gate, self._cfg.gate_fraction * float(d_pts.min()))
 
-    def _search_window(self, previous: Detection) -> tuple[int, int, int, int]:
+    def _search_window(self, previous: Detection, gate: float) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1): the previous positions' box, grown so that every dot the tracker
         may match (seen points within the gate; lost ones within half a gate of their shifted
         position, the shift being at most a gate) lies inside with its bright ring."""
         r = previous_radius(previous)
-        margin = math.ceil(1.5 * self._gate(previous.tracked) + 2.5 * r + 4.0)
+        margin = math.ceil(1.5 * gate + 2.5 * r + 4.0)
         t = previous.tracked
         W, H = self._size
         x0 = max(math.floor(np.min(t[:, 0])) - margin, 0)
@@ -385,7 +386,7 @@ class DotExtractor:
         return float(np.sqrt((r**2).sum(1).mean())) / (scale * self._ref_rms)
 
     def _track(
-        self, centres: np.ndarray, last: np.ndarray, was_seen: np.ndarray
+        self, centres: np.ndarray, last: np.ndarray, was_seen: np.ndarray, gate: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """Nearest neighbour, one-to-one, within a gate. Points seen in the previous frame are
         matched first; their median motion carries the lost points' last positions along before
@@ -395,7 +396,6 @@ class DotExtractor:
         seen = np.zeros(n, bool)
         if len(centres) == 0:
             return pixels, seen
-        gate = self._gate(last)
         used: set[int] = set()
         self._greedy(centres, last, np.flatnonzero(was_seen), gate, pixels, seen, used)
         lost = np.flatnonzero(~was_seen)
