@@ -8,5 +8,6 @@
 * :mod:`controllers.maps` – planar stability maps (Fig. 1) and δ-space regions (Fig. 2);
 * :mod:`controllers.outcome` – how a run ends (named outcomes, a pure monitor);
 * :mod:`controllers.kinematics` – Pinocchio Panda: camera pose, LOCAL Jacobian, DLS, IK;
-* :mod:`controllers.lie`, :mod:`controllers.paper`, :mod:`controllers.errors`.
+* :mod:`controllers.lie`, :mod:`controllers.paper`, :mod:`controllers.errors`;
+* :mod:`controllers.arrays` (read-only copies), :mod:`controllers.assets` (the data files).
 """

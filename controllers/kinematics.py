@@ -41,6 +41,7 @@ from types import MappingProxyType
 import numpy as np
 import pinocchio as pin
 
+from controllers.arrays import readonly
 from controllers.errors import (
     ConfigurationError,
     IKConvergenceError,
@@ -69,12 +70,6 @@ CAMERA_FRAME_NAME = "camera_optical"
 # --------------------------------------------------------------------------------------------
 # validation helpers
 # --------------------------------------------------------------------------------------------
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def _as_vector(x: object, n: int, name: str) -> np.ndarray:
@@ -239,11 +234,11 @@ class PandaKinematics:
         return cls(
             arm_joint_names=names,
             pin_q_index=tuple(pin_idx),
-            q_lower=_readonly(lower),
-            q_upper=_readonly(upper),
-            v_max=_readonly(vmax),
-            T_hand_cam=_readonly(T_hand_cam),
-            T_world_base=_readonly(T_wb),
+            q_lower=readonly(lower),
+            q_upper=readonly(upper),
+            v_max=readonly(vmax),
+            T_hand_cam=readonly(T_hand_cam),
+            T_world_base=readonly(T_wb),
             hand_link=hand_link,
             locked_joints=MappingProxyType(dict(locked)),
             _model=model,
@@ -550,11 +545,11 @@ def twist_to_joint_velocities(
             qdot = np.clip(qdot, np.minimum((lo - q) / dt, 0.0), np.maximum((hi - q) / dt, 0.0))
             clamped = True
 
-    qdot = _readonly(qdot)
+    qdot = readonly(qdot)
     return JointVelocityResult(
         qdot=qdot,
-        achieved_twist=_readonly(J @ qdot),
-        requested_twist=_readonly(v),
+        achieved_twist=readonly(J @ qdot),
+        requested_twist=readonly(v),
         sigma_min=sigma_min,
         damping=rho,
         velocity_scale=scale,
@@ -662,7 +657,7 @@ def inverse_kinematics(
         f"best residual {best[2][0]:.3g} m / {best[2][1]:.3g} rad (pose unreachable or blocked "
         "by joint limits)",
         residual=best[2],
-        q_best=_readonly(best[1]),
+        q_best=readonly(best[1]),
     )
 
 

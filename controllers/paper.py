@@ -19,18 +19,19 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.arrays import readonly
+from controllers.assets import asset_path
 from controllers.camera import Intrinsics
 from controllers.errors import ConfigurationError, InvalidInputError
 from controllers.interaction import as_depths, as_points
 
-#: Default location of the layout file (relative to the repository, not the machine).
-DEFAULT_LAYOUT_PATH = Path(__file__).resolve().parent.parent / "assets" / "paper_layout.json"
+#: File name of the layout in the assets folder (:mod:`controllers.assets`).
+LAYOUT_NAME = "paper_layout.json"
 
 
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
+def default_layout_path() -> Path:
+    """Where the committed layout file is (checkout ``assets/`` or installed package data)."""
+    return asset_path(LAYOUT_NAME)
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,13 +88,13 @@ def layout_from_dict(data: dict) -> PaperLayout:
             c = data["cases"][name]
             z = as_depths(np.asarray(c["z"], dtype=float), s.shape[0], f"{name}.z")
             zh = as_depths(np.asarray(c["z_hat"], dtype=float), s.shape[0], f"{name}.z_hat")
-            cases[name] = DepthCase(name, _ro(z), _ro(zh))
+            cases[name] = DepthCase(name, readonly(z), readonly(zh))
         img = data["image"]
         image = (int(img["width"]), int(img["height"]), float(img["fovy_deg"]))
     except KeyError as exc:
         raise InvalidInputError(f"paper layout data lacks the key {exc}") from None
     return PaperLayout(
-        s_star=_ro(s),
+        s_star=readonly(s),
         stable=cases["stable"],
         unstable=cases["unstable"],
         image=image,
@@ -104,7 +105,7 @@ def layout_from_dict(data: dict) -> PaperLayout:
 
 def load_paper_layout(path: str | Path | None = None) -> PaperLayout:
     """Read ``assets/paper_layout.json`` (or ``path``) into a :class:`PaperLayout`."""
-    p = DEFAULT_LAYOUT_PATH if path is None else Path(path)
+    p = default_layout_path() if path is None else Path(path)
     if not p.is_file():
         raise ConfigurationError(
             f"paper layout file {p} not found; regenerate it with scenarios/find_paper_layout.py"

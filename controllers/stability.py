@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.arrays import readonly
 from controllers.camera import pixels_to_normalized
 from controllers.errors import InvalidInputError, ShapeMismatchError
 from controllers.interaction import (
@@ -34,12 +35,6 @@ from controllers.interaction import (
     interaction_matrix,
     pseudo_inverse,
 )
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
 
 
 def _inputs(s_star, z, z_hat):
@@ -205,11 +200,11 @@ def sufficient_condition(s_star, z, z_hat, j: int | None = None) -> SufficientCo
     mu_o = mu[others]
     m = n - 1
     return SufficientCondition(
-        mu=_frozen(mu),
+        mu=readonly(mu),
         j=j,
-        gamma=_frozen(gamma),
-        psi=_frozen(psi),
-        delta=_frozen(delta),
+        gamma=readonly(gamma),
+        psi=readonly(psi),
+        delta=readonly(delta),
         margin=float(np.sum(mu_o * np.abs(delta[others]))),
         delta_bound=float(1.0 / np.sum(mu_o)),
         volume_measure=float(np.prod(mu_o)),
@@ -289,7 +284,7 @@ def predict(s_star, z, z_hat, K=None, K_hat=None) -> StabilityVerdict:
     eig = closed_loop_eigenvalues(s_star, z, z_hat, K, K_hat)
     known = K_hat is None or np.allclose(np.asarray(K_hat, float), np.asarray(K, float))
     if not known:
-        return StabilityVerdict(_frozen(eig), None, None, intrinsics_known=False)
+        return StabilityVerdict(readonly(eig, dtype=None), None, None, intrinsics_known=False)
     s = s_star if K is None else pixels_to_normalized(as_points(s_star), np.asarray(K, float))
     rh = bool(routh_hurwitz_stable(q11_matrix(s, z, z_hat)))
-    return StabilityVerdict(_frozen(eig), rh, sufficient_condition(s, z, z_hat))
+    return StabilityVerdict(readonly(eig, dtype=None), rh, sufficient_condition(s, z, z_hat))

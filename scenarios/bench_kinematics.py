@@ -3,7 +3,7 @@
     uv run python -m scenarios.bench_kinematics [--n 5000]
 
 Prints µs per call and the ratio to the 0.2 ms per-step budget. Uses the scene's T_HAND_CAM
-when sim/ provides it, else a stand-in (the cost does not depend on it).
+and finger opening (sim.scene).
 """
 
 from __future__ import annotations
@@ -26,19 +26,9 @@ from sim.robot_description import (
     panda_urdf_path,
     share_dir,
 )
+from sim.scene import FINGER_OPENING, T_HAND_CAM
 
 BUDGET_US = 200.0
-
-
-def _T_hand_cam() -> tuple[np.ndarray, str]:
-    try:
-        from sim.scene import T_HAND_CAM  # type: ignore[import-not-found]
-
-        return np.asarray(T_HAND_CAM, dtype=float), "sim.scene.T_HAND_CAM"
-    except ImportError:
-        T = np.eye(4)
-        T[:3, 3] = [0.05, 0.0, 0.05]
-        return T, "stand-in (5 cm along hand x and z)"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -47,18 +37,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
 
-    T_hand_cam, source = _T_hand_cam()
     kin = PandaKinematics.from_urdf(
         panda_urdf_path(),
         share_dir(),
-        T_hand_cam,
+        T_HAND_CAM,
         ARM_JOINT_NAMES,
         HAND_LINK,
-        {n: 0.02 for n in FINGER_JOINT_NAMES},
+        {n: FINGER_OPENING for n in FINGER_JOINT_NAMES},
     )
     benchmark(kin, n=200, seed=args.seed)  # warm-up
     res = benchmark(kin, n=args.n, seed=args.seed)
-    print(f"T_hand_cam: {source}; {args.n} random configurations; DLSConfig()={DLSConfig()}")
+    print(f"T_hand_cam: sim.scene; {args.n} random configurations; DLSConfig()={DLSConfig()}")
     for k, v in res.items():
         print(f"  {k:24s} {v:8.1f} µs/call   ({v / BUDGET_US:5.1%} of the 0.2 ms budget)")
 

@@ -41,8 +41,8 @@ from controllers.camera import pixels_to_normalized
 from controllers.errors import InvalidInputError
 from controllers.maps import delta_region_exact, delta_region_linear, sufficient_blocks
 from scenarios import paper_common as pc
+from scenarios.fig1_planar_maps import K500  # the same image and intrinsics as Fig. 1
 
-K500 = np.array([[500.0, 0.0, 250.0], [0.0, 500.0, 250.0], [0.0, 0.0, 1.0]])
 PAPER_MU_3 = (0.1861, 0.2188)
 PAPER_MU_4 = (0.1861, 0.2188, 0.2235)
 HAND_PIXELS = np.array([[120.0, 100.0], [380.0, 150.0], [220.0, 260.0], [240.0, 170.0]])

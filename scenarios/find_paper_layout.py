@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.camera import Intrinsics, normalized_to_pixels
-from controllers.paper import DEFAULT_LAYOUT_PATH
+from controllers.paper import default_layout_path
 from controllers.stability import closed_loop_eigenvalues, predict, sufficient_mu
 
 Z_STABLE = (0.91, 0.83, 0.87, 0.86, 0.91, 0.89)
@@ -111,7 +111,7 @@ def search(
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=DEFAULT_LAYOUT_PATH, help="output JSON")
+    ap.add_argument("--out", type=Path, default=default_layout_path(), help="output JSON")
     ap.add_argument("--seed", type=int, default=2003)
     ap.add_argument("--samples", type=int, default=400_000)
     ap.add_argument("--x-max", type=float, default=0.32, help="|x| bound (image: 0.331)")

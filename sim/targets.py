@@ -25,12 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.arrays import readonly
+from controllers.assets import asset_path
 from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
-from sim.geometry import as_transform, inverse, make_transform, transform_points
+from controllers.lie import invert
+from sim.geometry import as_transform, make_transform, transform_points
 
-#: Folder of the committed assets (texture PNGs).
-ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
-#: File name of the default planar target's texture in :data:`ASSETS_DIR`.
+#: File name of the default planar target's texture in the assets folder (controllers.assets).
 DEFAULT_TEXTURE_NAME = "planar_dots.png"
 
 #: Rotation of a facing optical camera in the target frame: x_cam = x_t, y_cam = −y_t, z_cam = −z_t.
@@ -43,12 +44,6 @@ class TargetStyle(enum.Enum):
 
     TEXTURE = "texture"  # planar: black discs printed in the plate texture
     POSTS = "posts"  # 3-D: black discs on white cards at the tips of posts
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,11 +65,11 @@ class Target:
     T_target_cam_reference: np.ndarray | None = field(default=None)
 
     def __post_init__(self) -> None:
-        pts = _readonly(self.points)
+        pts = readonly(self.points)
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1:
             raise ShapeMismatchError(f"points must have shape (n, 3), got {pts.shape}")
         radii = np.broadcast_to(np.asarray(self.radii, dtype=float), (len(pts),))
-        radii = _readonly(radii)
+        radii = readonly(radii)
         if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(radii))):
             raise InvalidInputError("target points/radii must be finite")
         if np.any(radii <= 0):
@@ -108,11 +103,6 @@ class Target:
     @property
     def n_points(self) -> int:
         return len(self.points)
-
-    @property
-    def centre(self) -> np.ndarray:
-        """The point a facing camera looks at: origin of the target frame (plate centre)."""
-        return np.zeros(3)
 
     @classmethod
     def from_camera_points(
@@ -180,7 +170,7 @@ def T_world_target_facing(
     T_world_cam: np.ndarray, distance: float, roll: float = 0.0
 ) -> np.ndarray:
     """Where to put a target so that the optical camera ``T_world_cam`` faces it at ``distance``."""
-    return as_transform(T_world_cam) @ inverse(T_target_cam_facing(distance, roll))
+    return as_transform(T_world_cam) @ invert(T_target_cam_facing(distance, roll))
 
 
 # --- the planar textured target -------------------------------------------------------------
@@ -275,8 +265,8 @@ def texture_image(target: Target) -> np.ndarray:
 
 
 def default_texture_path() -> Path:
-    """Path of the committed texture of :func:`planar_dot_target` ()."""
-    return ASSETS_DIR / DEFAULT_TEXTURE_NAME
+    """Path of the committed texture of :func:`planar_dot_target` (see controllers.assets)."""
+    return asset_path(DEFAULT_TEXTURE_NAME)
 
 
 def write_default_texture(path: Path | None = None) -> Path:

@@ -15,11 +15,11 @@ recomputed (``mj_forward``) so images, camera poses and projections describe the
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.arrays import readonly
 from controllers.camera import R_MJCAM_CAM, Intrinsics
 from controllers.errors import (
     ConfigurationError,
@@ -28,24 +28,19 @@ from controllers.errors import (
     RenderingUnavailableError,
     ShapeMismatchError,
 )
+from controllers.lie import invert
 from sim._mujoco import GL_HELP, mujoco
-from sim.geometry import as_transform, inverse, make_transform, transform_points
+from sim.geometry import as_transform, make_transform, transform_points
 from sim.robot_description import ARM_JOINT_NAMES, HAND_LINK
 from sim.scene import (
     OVERVIEW_CAMERA,
-    Q_READY,
+    Q_VIEW,
     WRIST_CAMERA,
     CameraConfig,
     build_spec,
     default_T_world_target,
 )
 from sim.targets import Target, planar_dot_target
-
-
-def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def _vec7(x, name: str) -> np.ndarray:
@@ -63,7 +58,7 @@ class WorldConfig:
 
     target: Target = field(default_factory=planar_dot_target)
     T_world_target: np.ndarray = field(default_factory=default_T_world_target)
-    q0: np.ndarray = field(default_factory=lambda: Q_READY.copy())
+    q0: np.ndarray = field(default_factory=lambda: Q_VIEW.copy())
     camera: CameraConfig = field(default_factory=CameraConfig)
     control_period: float = 0.02
     timestep: float = 0.002
@@ -72,8 +67,8 @@ class WorldConfig:
     q_noise_std: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "T_world_target", _ro(as_transform(self.T_world_target)))
-        object.__setattr__(self, "q0", _ro(_vec7(self.q0, "q0")))
+        object.__setattr__(self, "T_world_target", readonly(as_transform(self.T_world_target)))
+        object.__setattr__(self, "q0", readonly(_vec7(self.q0, "q0")))
         if not isinstance(self.target, Target):
             raise ConfigurationError("target must be a sim.targets.Target")
         if not (1e-4 <= self.timestep <= 0.01):
@@ -219,10 +214,10 @@ class World:
             image.setflags(write=False)
         return Observation(
             time=float(self._data.time),
-            q=_ro(q),
-            dq=_ro(self._data.qvel[self._dadr]),
+            q=readonly(q),
+            dq=readonly(self._data.qvel[self._dadr]),
             image=image,
-            T_world_cam=_ro(self.T_world_cam()),
+            T_world_cam=readonly(self.T_world_cam()),
         )
 
     @property
@@ -262,7 +257,7 @@ class World:
         """Exact pixels and depths of the target points (current pose, or a given optical pose)."""
         T = self.T_world_cam() if T_world_cam is None else as_transform(T_world_cam)
         tgt = self._config.target
-        P = transform_points(inverse(T) @ self._config.T_world_target, tgt.points)
+        P = transform_points(invert(T) @ self._config.T_world_target, tgt.points)
         Z = P[:, 2]
         K = self.K
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -276,7 +271,9 @@ class World:
             & (uv[:, 1] - r_px > 0.5)
             & (uv[:, 1] + r_px < H - 1.5)
         )
-        return Projection(pixels=_ro(uv), depths=_ro(Z), points_cam=_ro(P), in_view=in_view)
+        return Projection(
+            pixels=readonly(uv), depths=readonly(Z), points_cam=readonly(P), in_view=in_view
+        )
 
     # --- rendering -----------------------------------------------------------------------
     def _renderer(
@@ -346,8 +343,3 @@ def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Ren
     except Exception as exc:  # GL platform missing / broken: ImportError, RuntimeError, ...
         gl = os.environ.get("MUJOCO_GL")
         raise RenderingUnavailableError(GL_HELP.format(gl=gl, err=exc)) from exc
-
-
-def angle_between_rotations(R1: np.ndarray, R2: np.ndarray) -> float:
-    c = (np.trace(np.asarray(R1).T @ np.asarray(R2)) - 1.0) / 2.0
-    return float(math.acos(min(1.0, max(-1.0, c))))

@@ -6,7 +6,6 @@ control loop and the robot, not the camera; one run has rendering + OpenCV in th
 
 import dataclasses
 import json
-import math
 
 import numpy as np
 import pytest
@@ -173,7 +172,6 @@ def test_unknown_options_are_rejected(tmp_path):
         from scenarios.runner import main
 
         main(paper_stable, "x", ["--bogus"])
-    assert math.isfinite(paper_stable()[0].gain.lam)
 
 
 @pytest.mark.parametrize("ideal_features", [True, False], ids=["ideal", "rendered"])

@@ -1,7 +1,7 @@
 """Tests of controllers.kinematics (Pinocchio Panda + wrist camera).
 
-Uses a stand-in T_hand_cam defined here (the scene's T_HAND_CAM is only used by the MuJoCo
-cross-check at the bottom, which is skipped until sim/ provides it).
+Uses a stand-in T_hand_cam defined here; the scene's T_HAND_CAM (sim.scene) is used only by the
+MuJoCo cross-checks at the bottom.
 """
 
 from __future__ import annotations
@@ -473,31 +473,18 @@ def test_pinocchio_matches_mujoco_on_the_same_urdf(kin):
     assert worst_twist < 1e-6, worst_twist
 
 
-def _sim_scene():
-    """sim.scene (T_HAND_CAM, build_model, WRIST_CAMERA), or skip while sim/ lacks them."""
-    try:
-        from sim import scene
-        from sim.targets import default_posts_target
-    except ImportError as exc:
-        pytest.skip(f"sim/ does not provide its scene yet ({exc})")
-    needed = ("T_HAND_CAM", "build_model", "WRIST_CAMERA", "default_T_world_target")
-    missing = [n for n in needed if not hasattr(scene, n)]
-    if missing:
-        pytest.skip(f"sim.scene does not provide {missing} yet")
-    return scene, default_posts_target
-
-
 def test_pinocchio_matches_the_sim_wrist_camera():
     """The scene's wrist camera (MuJoCo, with sim's T_HAND_CAM) against Pinocchio built from the
     same URDF with the same T_HAND_CAM: pose < 1e-9, J·q̇ vs MuJoCo FD twist < 1e-6 relative."""
     import mujoco
 
     from controllers.camera import R_MJCAM_CAM
+    from sim import scene
+    from sim.targets import default_posts_target
 
-    scene, default_posts_target = _sim_scene()
     model = scene.build_model(default_posts_target(), scene.default_T_world_target())
     data = mujoco.MjData(model)
-    fingers = {n: float(getattr(scene, "FINGER_OPENING", 0.04)) for n in FINGER_JOINT_NAMES}
+    fingers = {n: scene.FINGER_OPENING for n in FINGER_JOINT_NAMES}
     kin = PandaKinematics.from_urdf(
         panda_urdf_path(), share_dir(), scene.T_HAND_CAM, ARM_JOINT_NAMES, HAND_LINK, fingers
     )
@@ -532,11 +519,9 @@ def test_pinocchio_matches_the_sim_world():
     """Through sim.world.World's public API: same joint/velocity limits, same camera pose after
     reset(q), and the DLS q̇ of a small camera twist, stepped in MuJoCo, moves the camera by
     about twist·dt (dynamics: only loosely)."""
-    try:
-        from sim.scene import T_HAND_CAM
-        from sim.world import World, WorldConfig
-    except ImportError as exc:
-        pytest.skip(f"sim/ does not provide World and T_HAND_CAM yet ({exc})")
+    from sim.scene import T_HAND_CAM
+    from sim.world import World, WorldConfig
+
     world = World(WorldConfig())
     kin = PandaKinematics.from_urdf(
         panda_urdf_path(), share_dir(), T_HAND_CAM, world.joint_names, HAND_LINK, FINGERS

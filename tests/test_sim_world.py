@@ -11,9 +11,9 @@ import pytest
 
 from controllers.camera import Intrinsics
 from controllers.errors import ConfigurationError, InvalidInputError, RenderingUnavailableError
+from controllers.lie import invert
 from sim import world as world_mod
 from sim._mujoco import mujoco  # never `import mujoco` before sim (MUJOCO_GL)
-from sim.geometry import inverse
 from sim.ik import camera_pose, solve_camera_ik
 from sim.robot_description import ARM_JOINT_NAMES
 from sim.scene import (
@@ -144,7 +144,7 @@ def test_from_camera_points_round_trip():
     Z = np.linspace(0.83, 0.95, 6)
     P = Z[:, None] * np.c_[s, np.ones(6)]
     tgt = Target.from_camera_points(P)
-    back = (inverse(tgt.T_target_cam_reference)[:3, :3] @ tgt.points.T).T + inverse(
+    back = (invert(tgt.T_target_cam_reference)[:3, :3] @ tgt.points.T).T + invert(
         tgt.T_target_cam_reference
     )[:3, 3]
     assert np.allclose(back, P)
