@@ -1,0 +1,1 @@
+"""Peer implementations run side by side with ours, each in its own environment."""
