@@ -100,8 +100,10 @@ def pixels_to_normalized(pixels: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 def normalized_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     """p = K m (eq. 2): normalized coordinates (..., 2) → pixels (..., 2)."""
-    m = _as_points(points, "normalized points")
-    K = np.asarray(K, dtype=float)
+    return _apply_K(_as_points(points, "normalized points"), np.asarray(K, dtype=float))
+
+
+def _apply_K(m: np.ndarray, K: np.ndarray) -> np.ndarray:
     u = K[0, 0] * m[..., 0] + K[0, 1] * m[..., 1] + K[0, 2]
     v = K[1, 1] * m[..., 1] + K[1, 2]
     return np.stack([u, v], axis=-1)
@@ -119,3 +121,37 @@ def project(points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(divide="ignore", invalid="ignore"):
         m = X[..., :2] / Z[..., None]
     return m, Z
+
+
+def project_to_pixels(points_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. (1–2): points (..., 3) in the optical frame → (pixels p = K m (..., 2), depths Z).
+
+    The one projection of the project (worlds, sensors, the batch servo); vectorized over any
+    leading axes. Points with Z ≤ 0 give meaningless pixels: :func:`in_image` rejects them.
+    """
+    m, Z = project(points_cam)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return _apply_K(m, np.asarray(K, dtype=float)), Z
+
+
+def in_image(
+    pixels: np.ndarray, depths: np.ndarray, width: int, height: int, margin=0.0
+) -> np.ndarray:
+    """The one rule for "visible": Z > 0 and the pixel at least ``margin`` px inside the image.
+
+    Pixel centres run from 0 to W − 1 (and 0 to H − 1), so a point is visible when
+    margin ≤ u ≤ W − 1 − margin and margin ≤ v ≤ H − 1 − margin. ``margin`` (scalar or per
+    point, broadcast) is 0 for ideal points and the projected dot radius plus half a pixel for
+    drawn dots (a dot cut by the border is not seen). Vectorized: pixels (..., n, 2), depths
+    (..., n) → (..., n) bool; NaN pixels are not visible.
+    """
+    p = np.asarray(pixels, dtype=float)
+    u, v = p[..., 0], p[..., 1]
+    with np.errstate(invalid="ignore"):
+        return (
+            (np.asarray(depths) > 0)
+            & (u >= margin)
+            & (u <= width - 1 - margin)
+            & (v >= margin)
+            & (v <= height - 1 - margin)
+        )

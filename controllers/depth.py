@@ -197,3 +197,92 @@ class ExplicitDepth:
 
     def describe(self) -> str:
         return "explicit " + ", ".join(f"{v:.3g}" for v in self.values) + " m"
+
+
+# --- the depth-source seam of the servo loop ---------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class DepthInput:
+    """What a depth source may use at one step: the measured normalized points ŝ (n, 2, through
+    K̂), the true depths z (n,) (for oracle-style models), the camera twist (6,) the rig achieved
+    during the last period (zero at the first step), the period Δt (s) and the time (s)."""
+
+    s_hat: np.ndarray
+    z_true: np.ndarray
+    twist: np.ndarray
+    dt: float
+    time: float
+
+
+@dataclass(frozen=True, eq=False)
+class DepthState:
+    """The assumed depths ẑ (n,) a source gives at one step, with its own state ``memo``."""
+
+    z_hat: np.ndarray
+    memo: object = None
+
+
+@runtime_checkable
+class DepthSource(Protocol):
+    """Gives ẑ* at s* and ẑ(t) at every step (CURRENT/MEAN L̂). A distribution is a source
+    without state; an estimator that updates from the image motion and the known camera motion
+    keeps its state in :attr:`DepthState.memo` and fits the same seam."""
+
+    def initial(self, s_hat_star: np.ndarray, z_star: np.ndarray) -> DepthState: ...
+
+    def update(self, state: DepthState, inp: DepthInput) -> DepthState: ...
+
+    def describe(self) -> str: ...
+
+
+@dataclass(frozen=True)
+class DistributionSource:
+    """A :class:`DepthDistribution` as a depth source: ẑ = distribution(ŝ, z) at every step."""
+
+    distribution: DepthDistribution
+
+    def initial(self, s_hat_star: np.ndarray, z_star: np.ndarray) -> DepthState:
+        return DepthState(self.distribution.assumed_depths(s_hat_star, z_star))
+
+    def update(self, state: DepthState, inp: DepthInput) -> DepthState:
+        return DepthState(self.distribution.assumed_depths(inp.s_hat, inp.z_true))
+
+    def describe(self) -> str:
+        return self.distribution.describe()
+
+
+@dataclass(frozen=True)
+class CallableSource:
+    """A plain callable ``f(s, z) -> ẑ`` (normalized points (n, 2), true depths (n,)) as a
+    depth source; its result is validated (n finite depths > 0) at every call."""
+
+    fn: object
+    name: str = ""
+
+    def _call(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        zh = np.asarray(self.fn(s, z), dtype=float)
+        return as_depths(np.broadcast_to(zh, z.shape), z.shape[-1], f"ẑ from {self.describe()}")
+
+    def initial(self, s_hat_star: np.ndarray, z_star: np.ndarray) -> DepthState:
+        return DepthState(self._call(s_hat_star, z_star))
+
+    def update(self, state: DepthState, inp: DepthInput) -> DepthState:
+        return DepthState(self._call(inp.s_hat, inp.z_true))
+
+    def describe(self) -> str:
+        return self.name or getattr(self.fn, "__name__", type(self.fn).__name__)
+
+
+def as_depth_source(model) -> DepthSource:
+    """A depth source from a source, a :class:`DepthDistribution` or a plain callable f(s, z)."""
+    if isinstance(model, DepthSource):
+        return model
+    if callable(getattr(model, "assumed_depths", None)):
+        if not callable(getattr(model, "describe", None)):
+            return CallableSource(model.assumed_depths, type(model).__name__)
+        return DistributionSource(model)
+    if callable(model):
+        return CallableSource(model)
+    raise InvalidInputError(
+        "a depth model must be a DepthSource, a DepthDistribution (assumed_depths(s, z)) or a "
+        f"callable f(s, z) -> ẑ; got {type(model).__name__}"
+    )

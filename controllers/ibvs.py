@@ -17,8 +17,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
-from controllers.interaction import as_depths, as_points, interaction_matrix, pseudo_inverse
+from controllers.errors import (
+    ConfigurationError,
+    InvalidInputError,
+    NonFiniteError,
+    NonPositiveDepthError,
+    ShapeMismatchError,
+)
+from controllers.interaction import (
+    as_depths,
+    as_points,
+    interaction_matrix,
+    interaction_matrix_unchecked,
+    least_squares,
+    pseudo_inverse,
+)
 
 
 class InteractionChoice(enum.Enum):
@@ -81,6 +94,17 @@ class AdaptiveGain:
 Gain = ConstantGain | AdaptiveGain
 
 
+def as_gain(gain) -> Gain:
+    """A gain object: ConstantGain / AdaptiveGain as given, a positive number as ConstantGain."""
+    if isinstance(gain, ConstantGain | AdaptiveGain):
+        return gain
+    if isinstance(gain, int | float) and not isinstance(gain, bool):
+        return ConstantGain(float(gain))
+    raise ConfigurationError(
+        f"gain must be a number λ > 0, ConstantGain or AdaptiveGain; got {gain!r}"
+    )
+
+
 @dataclass(frozen=True)
 class TwistLimit:
     """Saturation that keeps the direction: v is scaled by one factor k ≤ 1 so that
@@ -114,10 +138,6 @@ class IBVSCommand:
     lam: float
     saturation: float
 
-    @property
-    def saturated(self) -> bool:
-        return self.saturation < 1.0
-
 
 @dataclass(frozen=True)
 class IBVSLaw:
@@ -138,6 +158,9 @@ class IBVSLaw:
         if s_star.ndim != 2:
             raise ShapeMismatchError(f"s_star must be (n, 2), got {s_star.shape}")
         object.__setattr__(self, "choice", InteractionChoice.parse(self.choice))
+        object.__setattr__(self, "gain", as_gain(self.gain))
+        if not isinstance(self.limit, TwistLimit):
+            raise ConfigurationError(f"limit must be a TwistLimit, got {self.limit!r}")
         L_star = interaction_matrix(s_star, z_hat_star)
         pinv = pseudo_inverse(L_star)
         for name, a in (
@@ -157,20 +180,57 @@ class IBVSLaw:
         """L̂⁺ for the current points s and assumed current depths ẑ (unused for DESIRED)."""
         if self.choice is InteractionChoice.DESIRED:
             return self.L_star_pinv
+        return pseudo_inverse(self._interaction(as_points(s, "s"), z_hat))
+
+    def _interaction(self, s: np.ndarray, z_hat: np.ndarray | None) -> np.ndarray:
+        """L̂ of CURRENT (L(ẑ(t), s(t))) or MEAN (½(L(ẑ*, s*) + L(ẑ(t), s(t))))."""
         if z_hat is None:
             raise InvalidInputError(f"the {self.choice.value} interaction matrix needs ẑ(t)")
-        L_cur = interaction_matrix(s, as_depths(z_hat, self.n_points, "z_hat"))
-        if self.choice is InteractionChoice.CURRENT:
-            return pseudo_inverse(L_cur)
-        return pseudo_inverse(0.5 * (self.L_star + L_cur))
+        z = np.asarray(z_hat, dtype=float)
+        if z.shape != (self.n_points,):
+            raise ShapeMismatchError(f"ẑ(t) has shape {z.shape}, expected ({self.n_points},)")
+        if not z.min() > 0.0 or not np.isfinite(z.max()):
+            raise NonPositiveDepthError(f"assumed depths ẑ(t) must be finite and > 0, got {z}")
+        L_cur = interaction_matrix_unchecked(s, z)
+        return L_cur if self.choice is InteractionChoice.CURRENT else 0.5 * (self.L_star + L_cur)
 
     def compute(self, s: np.ndarray, z_hat: np.ndarray | None = None) -> IBVSCommand:
-        """The twist for current normalized points s (n×2) and assumed depths ẑ(t) (n,)."""
-        s = as_points(s, "s")
+        """The twist for current normalized points s (n×2) and assumed depths ẑ(t) (n,).
+
+        DESIRED: e = L̂*⁺(s − s*) with L̂*⁺ computed once; CURRENT / MEAN: e = L̂⁺(s − s*) by
+        the normal equations (:func:`controllers.interaction.least_squares`, the same vector
+        as the pseudo-inverse). Raises DegenerateLayoutError for a rank-deficient L̂ and
+        NonPositiveDepthError for ẑ ≤ 0.
+        """
+        s = np.asarray(s, dtype=float)
         if s.shape != self.s_star.shape:
             raise ShapeMismatchError(f"s has shape {s.shape}, s* has {self.s_star.shape}")
         error = (s - self.s_star).reshape(-1)
-        e = self.interaction_pinv(s, z_hat) @ error
-        lam = float(self.gain(float(np.linalg.norm(e))))
+        if not np.isfinite(error).all():
+            raise NonFiniteError("s holds NaN or inf")
+        if self.choice is InteractionChoice.DESIRED:
+            e = self.L_star_pinv @ error
+        else:
+            e = least_squares(self._interaction(s, z_hat), error)
+        lam = float(self.gain(float(np.sqrt(e @ e))))
         v, k = self.limit.apply(-lam * e)
         return IBVSCommand(v=v, e=e, error=error, lam=lam, saturation=k)
+
+
+@dataclass(frozen=True)
+class LawConfig:
+    """The law without its desired features: the choice of L̂, the gain λ (a number is a
+    constant gain) and the twist saturation. :meth:`at` gives the law at (ŝ*, ẑ*)."""
+
+    choice: InteractionChoice = InteractionChoice.DESIRED
+    gain: Gain = field(default_factory=lambda: ConstantGain(0.5))
+    limit: TwistLimit = field(default_factory=TwistLimit)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "choice", InteractionChoice.parse(self.choice))
+        object.__setattr__(self, "gain", as_gain(self.gain))
+        if not isinstance(self.limit, TwistLimit):
+            raise ConfigurationError(f"limit must be a TwistLimit, got {self.limit!r}")
+
+    def at(self, s_star: np.ndarray, z_hat_star: np.ndarray) -> IBVSLaw:
+        return IBVSLaw(s_star, z_hat_star, self.choice, self.gain, self.limit)

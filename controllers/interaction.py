@@ -80,16 +80,39 @@ def A_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
 def B_matrix(s: np.ndarray) -> np.ndarray:
     """B(s) (2n×3), eq. (4): rows [x y, −(1+x²), y] and [1+y², −x y, −x]."""
     s = np.asarray(s, dtype=float)
-    x, y = s[..., 0], s[..., 1]
-    n = s.shape[-2]
-    B = np.empty((*s.shape[:-2], n, 2, 3))
-    B[..., 0, 0] = x * y
-    B[..., 0, 1] = -(1.0 + x * x)
-    B[..., 0, 2] = y
-    B[..., 1, 0] = 1.0 + y * y
-    B[..., 1, 1] = -x * y
-    B[..., 1, 2] = -x
-    return B.reshape(*s.shape[:-2], 2 * n, 3)
+    return interaction_matrix_unchecked(s, np.ones(s.shape[:-1]))[..., 3:]
+
+
+def _monomial_map() -> np.ndarray:
+    """W (9×12): the two rows of L for one point (eqs. 3–4) as linear maps of the monomials
+    (1/Z, x/Z, y/Z, xy, x², y², x, y, 1)."""
+    W = np.zeros((9, 12))
+    # row x: [−1/Z, 0, x/Z, xy, −(1 + x²), y]
+    W[0, 0], W[1, 2], W[3, 3], W[4, 4], W[8, 4], W[7, 5] = -1, 1, 1, -1, -1, 1
+    # row y: [0, −1/Z, y/Z, 1 + y², −xy, −x]
+    W[0, 7], W[2, 8], W[5, 9], W[8, 9], W[3, 10], W[6, 11] = -1, 1, 1, 1, -1, -1
+    W.setflags(write=False)
+    return W
+
+
+_W_L = _monomial_map()
+
+
+def interaction_matrix_unchecked(s: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """L(z, s) = [A B] (eqs. 3–4) of inputs already validated (s finite (..., n, 2), z > 0
+    (..., n)): the formula itself, as one product of the per-point monomials with a constant
+    map, for the servo loop's every step."""
+    iz = 1.0 / z
+    shape = np.broadcast_shapes(s.shape[:-1], iz.shape)
+    S = np.empty((*shape, 9))
+    S[..., 0] = iz
+    S[..., 1:3] = s * iz[..., None]
+    S[..., 3] = s[..., 0] * s[..., 1]
+    S[..., 4:6] = s * s
+    S[..., 6:8] = s
+    S[..., 8] = 1.0
+    L = S @ _W_L
+    return L.reshape(*shape[:-1], 2 * shape[-1], 6)
 
 
 def interaction_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -99,11 +122,7 @@ def interaction_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
     the two broadcast. Rows are ordered (x_1, y_1, x_2, y_2, …); v = (ν, ω) in the optical frame.
     """
     s = as_points(s)
-    z = as_depths(z, s.shape[-2])
-    A = A_matrix(s, z)
-    B = B_matrix(s)
-    A, B = np.broadcast_arrays(A, B)
-    return np.concatenate([A, B], axis=-1)
+    return interaction_matrix_unchecked(s, as_depths(z, s.shape[-2]))
 
 
 def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
@@ -123,3 +142,28 @@ def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
             f"{float(np.min(ratio)):.2e}): points are collinear, coincident or too few distinct"
         )
     return np.swapaxes(Vt, -1, -2) @ (np.swapaxes(U, -1, -2) / sv[..., :, None])
+
+
+def least_squares(L: np.ndarray, r: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+    """L⁺ r for a full-rank L (…, 2n, 6) and r (…, 2n), via the normal equations
+    (LᵀL) x = Lᵀr: the same vector as ``pseudo_inverse(L) @ r`` at a fraction of the cost of
+    an SVD per call (a 6×6 Cholesky factor and solve), batched.
+
+    Raises DegenerateLayoutError like :func:`pseudo_inverse` when L is rank deficient: the
+    Cholesky factor's diagonal ratio estimates σ_min/σ_max of L and must exceed ``rcond``.
+    """
+    from controllers.errors import DegenerateLayoutError
+
+    Lt = np.swapaxes(L, -1, -2)
+    M = Lt @ L
+    try:
+        c = np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        c = None
+    d = None if c is None else np.diagonal(c, axis1=-2, axis2=-1)
+    if d is None or np.any(~(d.min(axis=-1) > rcond * d.max(axis=-1))):
+        raise DegenerateLayoutError(
+            "the interaction matrix is rank deficient (LᵀL is not well positive definite): "
+            "points are collinear, coincident or too few distinct"
+        )
+    return np.linalg.solve(M, (Lt @ r[..., None]))[..., 0]

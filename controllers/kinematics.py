@@ -49,7 +49,7 @@ from controllers.errors import (
     NonFiniteError,
     ShapeMismatchError,
 )
-from controllers.lie import as_transform
+from controllers.lie import as_transform, offset_pose
 
 __all__ = [
     "CAMERA_FRAME_NAME",
@@ -564,21 +564,6 @@ def twist_to_joint_velocities(
 # --------------------------------------------------------------------------------------------
 # poses, errors, inverse kinematics
 # --------------------------------------------------------------------------------------------
-
-
-def offset_pose(
-    T_world_cam: np.ndarray, translation_cam: np.ndarray, theta_u_cam: np.ndarray
-) -> np.ndarray:
-    """T_world_cam · [exp(θu), t]: the pose moved by ``translation_cam`` (m, optical-frame
-    axes) and rotated by the rotation vector ``theta_u_cam`` (rad, optical frame) about its own
-    origin (e.g. ~1 mm / ~1° for the start of a run)."""
-    T = as_transform(T_world_cam, "T_world_cam")
-    t = _as_vector(translation_cam, 3, "translation_cam")
-    w = _as_vector(theta_u_cam, 3, "theta_u_cam")
-    D = np.eye(4)
-    D[:3, :3] = pin.exp3(w)
-    D[:3, 3] = t
-    return T @ D
 
 
 def inverse_kinematics(

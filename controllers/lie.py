@@ -67,6 +67,31 @@ def pose_error(T_w_a: np.ndarray, T_w_b: np.ndarray) -> tuple[np.ndarray, np.nda
     return t, so3_log(R)
 
 
+def rotation_angle(R: np.ndarray) -> np.ndarray | float:
+    """The angle θ ∈ [0, π] (rad) of rotations R (..., 3, 3): cos θ = (tr R − 1)/2, clipped.
+    The one rotation-angle function of the project (a float for a single 3×3)."""
+    R = np.asarray(R, dtype=float)
+    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.arccos(c)) if c.ndim == 0 else np.arccos(c)
+
+
+def offset_pose(T_world_a: np.ndarray, translation: np.ndarray, theta_u: np.ndarray) -> np.ndarray:
+    """T_world_a · [exp([θu]×), t]: the pose moved by ``translation`` (m, axes of a) and rotated
+    by the rotation vector ``theta_u`` (rad, axes of a) about its own origin — e.g. a start
+    pose ~1 mm / ~1° from the desired camera pose."""
+    T = as_transform(T_world_a, "T_world_a")
+    t = np.asarray(translation, dtype=float)
+    w = np.asarray(theta_u, dtype=float)
+    if t.shape != (3,) or w.shape != (3,):
+        raise ShapeMismatchError(f"translation and θu must be 3-vectors, got {t.shape}, {w.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(w))):
+        raise NonFiniteError("translation and θu must be finite")
+    D = np.eye(4)
+    D[:3, :3] = se3_exp(np.concatenate([np.zeros(3), w]))[:3, :3]
+    D[:3, 3] = t
+    return T @ D
+
+
 def transform_points(T_a_b: np.ndarray, X_b: np.ndarray) -> np.ndarray:
     """Points (..., 3) expressed in b → expressed in a."""
     T = np.asarray(T_a_b, float)

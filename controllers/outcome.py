@@ -25,7 +25,8 @@ Decision rules, checked in this order at every iteration k (first match wins):
    ``dwell`` consecutive iterations.
 5. ITERATION_CAP: iteration k reaches ``max_iterations`` − 1 with none of the above.
 
-JOINT_LIMIT and SINGULAR are set by the robot loop itself (:func:`finish`).
+JOINT_LIMIT and SINGULAR (reported by the rig), LAW_UNDEFINED (the law could not be evaluated),
+INTERRUPTED and ERROR are set by the servo loop (:class:`OutcomeRule`, :func:`finish`).
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ class Outcome(enum.Enum):
     JOINT_LIMIT = "joint_limit"  # robot loop: a joint limit stopped the motion
     SINGULAR = "singular"  # robot loop: singular arm Jacobian
     ITERATION_CAP = "iteration_cap"  # none of the above within the iteration budget
+    LAW_UNDEFINED = "law_undefined"  # the law could not be evaluated: L̂ rank deficient, ẑ ≤ 0
+    INTERRUPTED = "interrupted"  # stopped from outside (Ctrl-C, SIGTERM, SIGHUP)
+    ERROR = "error"  # a project error stopped the run (message in the result)
 
 
 @dataclass(frozen=True)
@@ -135,10 +139,6 @@ class MonitorState:
     converged_run: int = 0
     stalled_run: int = 0
 
-    @property
-    def running(self) -> bool:
-        return self.outcome is None
-
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["outcome"] = None if self.outcome is None else self.outcome.value
@@ -197,6 +197,58 @@ def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria
         converged_run=conv_run,
         stalled_run=stall_run,
     )
+
+
+@dataclass(frozen=True)
+class OutcomeRule:
+    """How the servo loop decides: the monitor's criteria, what the rig and the law report,
+    and ``hold_to_end``: convergence counts only if it still holds at the last step (a locally
+    unstable equilibrium first *looks* converged: the unstable mode starts tiny)."""
+
+    criteria: OutcomeCriteria = dataclasses.field(default_factory=OutcomeCriteria)
+    hold_to_end: bool = False
+
+    def update(
+        self,
+        state: MonitorState,
+        sample: MonitorSample,
+        *,
+        law_failed: bool = False,
+        joint_limit: bool = False,
+        singular: bool = False,
+    ) -> MonitorState:
+        """Fold one step: a law that could not be evaluated ends the run first; then the
+        monitor (:func:`update`); then a joint limit or a singular arm."""
+        if law_failed:
+            return finish(state, Outcome.LAW_UNDEFINED, sample.iteration)
+        new = update(state, sample, self.criteria)
+        if self.hold_to_end and new.outcome is Outcome.CONVERGED:
+            new = dataclasses.replace(new, outcome=None, outcome_iteration=None)
+        if new.outcome is None and joint_limit:
+            return finish(new, Outcome.JOINT_LIMIT, sample.iteration)
+        if new.outcome is None and singular:
+            return finish(new, Outcome.SINGULAR, sample.iteration)
+        return new
+
+    def final(self, state: MonitorState, iterations: int) -> MonitorState:
+        """The outcome once the loop has stopped after ``iterations`` steps: with
+        ``hold_to_end`` a run still within tolerance for ``dwell`` steps at the end converged
+        (at the first iteration that completed that dwell); an undecided run hit the cap."""
+        c = self.criteria
+        held = state.outcome in (None, Outcome.ITERATION_CAP) and state.converged_run >= c.dwell
+        if self.hold_to_end and held:
+            first = iterations - state.converged_run + c.dwell - 1
+            return dataclasses.replace(state, outcome=Outcome.CONVERGED, outcome_iteration=first)
+        return finish(state, Outcome.ITERATION_CAP, max(iterations - 1, 0))
+
+
+def observed_stable(outcome: Outcome | None) -> bool | None:
+    """Whether an outcome shows local stability (None: the run says nothing about it)."""
+    if outcome is Outcome.CONVERGED:
+        return True
+    if outcome in (Outcome.DIVERGED, Outcome.LOCAL_MINIMUM, Outcome.FEATURES_LOST):
+        return False
+    return None
 
 
 def _run_length(b: np.ndarray) -> np.ndarray:

@@ -6,8 +6,8 @@ Usage: uv run scenarios/paper_stable.py [--out DIR] [--steps N] [--seed S]
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 
+from scenarios.cli import main
 from scenarios.robot_cases import paper_stable
-from scenarios.runner import main
 
 if __name__ == "__main__":
     raise SystemExit(main(paper_stable, __doc__.split("\n\n")[0]))

@@ -6,8 +6,8 @@ Usage: uv run scenarios/paper_stable_intrinsics.py [--out DIR] [--steps N] [--se
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 
+from scenarios.cli import main
 from scenarios.robot_cases import paper_stable_intrinsics
-from scenarios.runner import main
 
 if __name__ == "__main__":
     raise SystemExit(main(paper_stable_intrinsics, __doc__.split("\n\n")[0]))

@@ -5,8 +5,8 @@ Usage: uv run scenarios/paper_unstable_noise.py [--out DIR] [--steps N] [--seed 
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 
+from scenarios.cli import main
 from scenarios.robot_cases import paper_unstable_noise
-from scenarios.runner import main
 
 if __name__ == "__main__":
     raise SystemExit(main(paper_unstable_noise, __doc__.split("\n\n")[0]))

@@ -6,8 +6,8 @@ Usage: uv run scenarios/planar_normals.py [--out DIR] [--steps N] [--seed S]
 Writes out/<name>.rrd (open with: uv run rerun out/<name>.rrd) and out/<name>.json.
 """
 
+from scenarios.cli import main
 from scenarios.robot_cases import planar_normals
-from scenarios.runner import main
 
 if __name__ == "__main__":
     raise SystemExit(main(planar_normals, __doc__.split("\n\n")[0]))

@@ -17,7 +17,7 @@ from controllers.lie import invert
 from controllers.outcome import Outcome, OutcomeCriteria
 from controllers.paper import load_paper_layout
 from controllers.stability import q11_matrix
-from scenarios.runner import Scenario
+from scenarios.scenario import Scenario
 from sim.scene import CameraConfig, default_T_world_cam
 from sim.targets import T_target_cam_facing, Target, planar_dot_target
 

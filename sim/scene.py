@@ -381,6 +381,3 @@ def default_T_world_target(distance: float = DEFAULT_DISTANCE) -> np.ndarray:
 #: (to ~1 mm; refine with :func:`sim.ik.solve_camera_ik`).
 Q_VIEW = np.array([0.0, -0.270, 0.0, -1.860, 0.0, 2.470, 0.785])
 Q_VIEW.setflags(write=False)
-#: Deprecated alias of :data:`Q_VIEW` (the default initial configuration of a World), kept
-#: only while scenarios/runner.py still imports it; new code uses Q_VIEW.
-Q_READY = Q_VIEW

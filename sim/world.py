@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.arrays import readonly
-from controllers.camera import R_MJCAM_CAM, Intrinsics
+from controllers.camera import R_MJCAM_CAM, Intrinsics, in_image, project_to_pixels
 from controllers.errors import (
     ConfigurationError,
     InvalidInputError,
@@ -258,19 +258,11 @@ class World:
         T = self.T_world_cam() if T_world_cam is None else as_transform(T_world_cam)
         tgt = self._config.target
         P = transform_points(invert(T) @ self._config.T_world_target, tgt.points)
-        Z = P[:, 2]
-        K = self.K
+        uv, Z = project_to_pixels(P, self.K)
         with np.errstate(divide="ignore", invalid="ignore"):
-            uv = np.stack([K[0, 0] * P[:, 0] / Z + K[0, 2], K[1, 1] * P[:, 1] / Z + K[1, 2]], 1)
-            r_px = K[1, 1] * tgt.radii / Z
-        W, H = self._config.camera.width, self._config.camera.height
-        in_view = (
-            (Z > 0)
-            & (uv[:, 0] - r_px > 0.5)
-            & (uv[:, 0] + r_px < W - 1.5)
-            & (uv[:, 1] - r_px > 0.5)
-            & (uv[:, 1] + r_px < H - 1.5)
-        )
+            margin = self.K[1, 1] * tgt.radii / Z + 0.5  # a dot cut by the border is not seen
+        cam = self._config.camera
+        in_view = in_image(uv, Z, cam.width, cam.height, margin)
         return Projection(
             pixels=readonly(uv), depths=readonly(Z), points_cam=readonly(P), in_view=in_view
         )

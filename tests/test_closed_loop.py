@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from controllers.outcome import Outcome
+from controllers.outcome import Outcome, observed_stable
 from scenarios.recording import entity_paths
 from scenarios.robot_cases import (
     ibvs_demo,
@@ -20,7 +20,7 @@ from scenarios.robot_cases import (
     paper_unstable_noise,
     planar_normals,
 )
-from scenarios.runner import RunOptions, observed_stable, run
+from scenarios.runner import RunOptions, run
 
 
 def ideal(tmp_path, **kw):
@@ -169,7 +169,7 @@ def test_unknown_options_are_rejected(tmp_path):
     with pytest.raises(ConfigurationError):
         run(paper_stable()[0], ideal(tmp_path, steps=0))
     with pytest.raises(SystemExit):
-        from scenarios.runner import main
+        from scenarios.cli import main
 
         main(paper_stable, "x", ["--bogus"])
 
@@ -187,7 +187,7 @@ def test_target_out_of_view_ends_with_features_lost(tmp_path, ideal_features):
 
 
 def test_command_line_what_if_overrides(tmp_path):
-    from scenarios.runner import main
+    from scenarios.cli import main
 
     argv = ["--ideal-features", "--no-record", "--steps", "60", "--out", str(tmp_path)]
     assert main(paper_stable, "x", [*argv, "--constant-depth", "0.95", "--gain", "5"]) == 0
