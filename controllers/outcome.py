@@ -261,18 +261,52 @@ def _run_length(b: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class SeriesCarry:
+    """What the fold of :func:`classify_series` carries from one window of iterations to the
+    next (arrays of shape (B,)): the running minimum of ‖s − s*‖ and the lengths of the
+    convergence and stall runs ending at the window's last column. ``start`` is the iteration
+    of the next window's first column."""
+
+    min_feature_error_px: np.ndarray
+    converged_run: np.ndarray
+    stalled_run: np.ndarray
+    start: int = 0
+
+    @classmethod
+    def initial(cls, B: int) -> SeriesCarry:
+        return cls(np.full(B, np.inf), np.zeros(B, int), np.zeros(B, int), 0)
+
+    def take(self, rows: np.ndarray) -> SeriesCarry:
+        """The carry of a subset of the runs (boolean mask or indices)."""
+        return SeriesCarry(
+            self.min_feature_error_px[rows], self.converged_run[rows], self.stalled_run[rows],
+            self.start,
+        )
+
+
+@dataclass(frozen=True)
 class SeriesOutcome:
     """Vectorized classification of B runs (arrays of shape (B,)): the outcome codes (index in
-    ``list(Outcome)``, −1 while undecided), the iteration of the decision (−1 if undecided) and
-    the running-minimum feature error at that iteration."""
+    ``list(Outcome)``, −1 while undecided), the iteration of the decision (−1 if undecided),
+    the running-minimum feature error at that iteration and the carry to the next window."""
 
     code: np.ndarray
     iteration: np.ndarray
     min_feature_error_px: np.ndarray
+    carry: SeriesCarry | None = None
 
     def outcomes(self) -> list[Outcome | None]:
         members = list(Outcome)
         return [None if c < 0 else members[c] for c in self.code.tolist()]
+
+
+def _carried_run_length(b: np.ndarray, carried: np.ndarray) -> np.ndarray:
+    """:func:`_run_length` with ``carried`` (B,) True steps before the first column."""
+    rl = _run_length(b)
+    T = b.shape[-1]
+    first_false = np.where(b.all(axis=-1), T, np.argmin(b, axis=-1))
+    leading = np.arange(T)[None, :] < first_false[:, None]
+    return np.where(leading, rl + carried[:, None], rl)
 
 
 def classify_series(
@@ -283,23 +317,34 @@ def classify_series(
     min_depth: np.ndarray,
     all_visible: np.ndarray,
     criteria: OutcomeCriteria,
+    carry: SeriesCarry | None = None,
 ) -> SeriesOutcome:
     """The fold of :func:`update` over recorded series, vectorized: arrays (B, T) or (T,).
 
-    Iteration k of the series is column k. Gives the same outcome and iteration as folding
+    Column k of the series is iteration ``carry.start + k`` (0 without a carry): a long run can
+    be classified window by window, carrying the state (:class:`SeriesCarry`), with the same
+    result as one call on the whole series. Gives the same outcome and iteration as folding
     :func:`update` sample by sample (tested). Runs still undecided at the last column get −1.
     """
     fe = np.atleast_2d(np.asarray(feature_error_px, dtype=float))
+    if fe.ndim != 2:
+        raise ShapeMismatchError(f"series must be (T,) or (B, T), got {fe.shape}")
+    if fe.shape[-1] == 0:
+        raise InvalidInputError("series must hold at least one iteration")
     arrs = [
         np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)), fe.shape)
         for a in (translation_error, rotation_error, twist_norm, min_depth)
     ]
     te, re, tw, md = arrs
     vis = np.broadcast_to(np.atleast_2d(np.asarray(all_visible, dtype=bool)), fe.shape)
-    if fe.ndim != 2:
-        raise ShapeMismatchError(f"series must be (T,) or (B, T), got {fe.shape}")
     B, T = fe.shape
-    fe_min = np.minimum.accumulate(np.where(np.isnan(fe), np.inf, fe), axis=-1)
+    carry = SeriesCarry.initial(B) if carry is None else carry
+    fe_min = np.minimum.accumulate(
+        np.concatenate(
+            [carry.min_feature_error_px[:, None], np.where(np.isnan(fe), np.inf, fe)], axis=-1
+        ),
+        axis=-1,
+    )[:, 1:]
     c = criteria
     with np.errstate(invalid="ignore"):
         conv = (fe < c.feature_tol_px) & ~(te >= c.translation_tol) & ~(re >= c.rotation_tol)
@@ -310,18 +355,19 @@ def classify_series(
             | ((fe > c.divergence_factor * fe_min) & (fe > c.divergence_floor_px))
             | (te > c.max_translation)
         )
-    conv_d = _run_length(conv) >= c.dwell
-    stall_d = _run_length(stall) >= c.dwell
+    conv_rl = _carried_run_length(conv, carry.converged_run)
+    stall_rl = _carried_run_length(stall, carry.stalled_run)
     cap = np.zeros((B, T), dtype=bool)
-    if T >= c.max_iterations:
-        cap[:, c.max_iterations - 1] = True
+    last = c.max_iterations - 1 - carry.start
+    if 0 <= last < T:
+        cap[:, last] = True
     members = list(Outcome)
     code = np.full((B, T), -1)
     # assign in reverse priority so that the highest-priority rule wins
     for mask, out in (
         (cap, Outcome.ITERATION_CAP),
-        (stall_d, Outcome.LOCAL_MINIMUM),
-        (conv_d, Outcome.CONVERGED),
+        (stall_rl >= c.dwell, Outcome.LOCAL_MINIMUM),
+        (conv_rl >= c.dwell, Outcome.CONVERGED),
         (div, Outcome.DIVERGED),
         (lost, Outcome.FEATURES_LOST),
     ):
@@ -331,10 +377,12 @@ def classify_series(
     first = np.where(any_dec, decided.argmax(axis=-1), -1)
     rows = np.arange(B)
     col = np.maximum(first, 0)
+    nxt = SeriesCarry(fe_min[:, -1], conv_rl[:, -1], stall_rl[:, -1], carry.start + T)
     return SeriesOutcome(
         code=np.where(any_dec, code[rows, col], -1),
-        iteration=first,
+        iteration=np.where(any_dec, first + carry.start, -1),
         min_feature_error_px=fe_min[rows, col],
+        carry=nxt,
     )
 
 

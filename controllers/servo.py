@@ -57,6 +57,7 @@ from controllers.rig import CameraRig, Frame, RigCommand
 from controllers.sensors import FeatureSensor, Measurement
 from controllers.stability import StabilityVerdict, predict
 
+_NAN6 = readonly(np.full(6, np.nan))
 STAGES = ("measure", "control", "plan", "judge", "observe", "advance")
 
 
@@ -137,7 +138,8 @@ class Trace:
     of the measured points (NaN when incomplete); translation_error (k, 3) m and
     rotation_error (k, 3) θu rad: the camera pose in the desired camera frame; twist (k, 6):
     the commanded (ν, ω); achieved_twist (k, 6): what the rig did; actuation (k, m): q̇ of an
-    arm (m = 0 for the free camera); q (k, m): joint positions; task_error_norm: ‖e‖;
+    arm (m = 0 for the free camera); q (k, m): joint positions; task_error (k, 6): e = L̂⁺(s − s*)
+    (NaN rows where the law was not evaluated);
     z_hat (k, n): the depths the law used; depths (k, n): the true depths; pixels (k, n, 2):
     the measured points; min_depth (k,).
     """
@@ -151,7 +153,7 @@ class Trace:
     achieved_twist: np.ndarray
     actuation: np.ndarray
     q: np.ndarray
-    task_error_norm: np.ndarray
+    task_error: np.ndarray
     z_hat: np.ndarray
     depths: np.ndarray
     pixels: np.ndarray
@@ -159,6 +161,10 @@ class Trace:
     @property
     def iterations(self) -> int:
         return int(self.feature_error_px.shape[0])
+
+    @property
+    def task_error_norm(self) -> np.ndarray:
+        return np.linalg.norm(self.task_error, axis=1)
 
     @property
     def min_depth(self) -> np.ndarray:
@@ -483,9 +489,7 @@ class _TraceBuilder:
             achieved_twist=stack(lambda r: np.zeros(6) if r.rig is None else r.rig.achieved, (6,)),
             actuation=stack(lambda r: _actuation(r, m), (m,)),
             q=stack(lambda r: np.zeros(m) if r.frame.q is None else r.frame.q, (m,)),
-            task_error_norm=stack(
-                lambda r: math.nan if r.command is None else float(np.linalg.norm(r.command.e)), ()
-            ),
+            task_error=stack(lambda r: _NAN6 if r.command is None else r.command.e, (6,)),
             z_hat=stack(lambda r: r.z_hat, (n,)),
             depths=stack(lambda r: r.frame.depths, (n,)),
             pixels=stack(lambda r: r.measurement.pixels, (n, 2)),

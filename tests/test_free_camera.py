@@ -71,7 +71,7 @@ def test_batch_matches_single_runs():
     rng = np.random.default_rng(3)
     zh = 0.88 * (1 + rng.uniform(-0.08, 0.08, (8, 6)))
     cfg = FreeCameraConfig(lam=1.0, dt=0.2, criteria=CRIT)
-    res = simulate_batch(X, zh, T0, K, 640, 480, cfg)
+    res = simulate_batch(X, zh, T0, K, 640, 480, cfg, keep_series=True)
     for b in range(8):
         run = simulate(FreeCameraScene(X, zh[b], K, 640, 480), T0, cfg)
         assert res.outcomes[b] is run.outcome
