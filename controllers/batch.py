@@ -20,7 +20,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.camera import Intrinsics, in_image, pixels_to_normalized, project_to_pixels
+from controllers.camera import (
+    Intrinsics,
+    apply_normalizing_map,
+    in_image,
+    normalizing_map,
+    pixels_to_normalized,
+    project_to_pixels,
+)
 from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
 from controllers.ibvs import InteractionChoice
 from controllers.interaction import (
@@ -103,7 +110,7 @@ def _batched(points, z_hat_star, T0, depth_ratio, seeds):
 def _exp_update(R: np.ndarray, t: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R, t) · exp(ξ^) for body twists ξ (B, 6): closed-form SE(3) exponential, batched."""
     v, w = xi[:, :3], xi[:, 3:]
-    th2 = np.einsum("bi,bi->b", w, w)
+    th2 = (w * w).sum(axis=1)
     th = np.sqrt(th2)
     small = th < 1e-8
     ths = np.where(small, 1.0, th)
@@ -111,8 +118,8 @@ def _exp_update(R: np.ndarray, t: np.ndarray, xi: np.ndarray) -> tuple[np.ndarra
     a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / th2s)
     c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - np.sin(ths)) / (th2s * ths))
-    wxv = np.cross(w, v)
-    wxwxv = np.cross(w, wxv)
+    wxv = _cross(w, v)
+    wxwxv = _cross(w, wxv)
     dt = v + b[:, None] * wxv + c[:, None] * wxwxv
     W = np.zeros((len(xi), 3, 3))
     W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
@@ -121,7 +128,16 @@ def _exp_update(R: np.ndarray, t: np.ndarray, xi: np.ndarray) -> tuple[np.ndarra
     dR[:, 0, 0] += 1.0
     dR[:, 1, 1] += 1.0
     dR[:, 2, 2] += 1.0
-    return R @ dR, t + np.einsum("bij,bj->bi", R, dt)
+    return R @ dR, t + (R @ dt[:, :, None])[:, :, 0]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of (B, 3) arrays (np.cross's axis handling costs more than the maths)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 @dataclass(eq=False)
@@ -160,7 +176,7 @@ class _Batch:
 def _task(b: _Batch, sh: np.ndarray, Z: np.ndarray, choice: InteractionChoice) -> np.ndarray:
     err = (sh - b.sh_star).reshape(len(sh), -1)
     if choice is InteractionChoice.DESIRED:
-        return np.einsum("bij,bj->bi", b.P, err)
+        return (b.P @ err[:, :, None])[:, :, 0]
     z = b.zh if b.ratio is None else b.ratio * Z
     with np.errstate(all="ignore"):
         L = interaction_matrix_unchecked(sh, np.where(z > 0, z, np.nan))
@@ -282,23 +298,23 @@ def _window(work, k0, w, noise, K, Kh, p_star, width, height, lam, dt, choice, c
     fe, tn, rn, tw, md, back = (np.empty((Bw, w)) for _ in range(6))
     vis = np.empty((Bw, w), bool)
     ps = p_star[work.idx]
-    Kinv = np.linalg.inv(Kh)
+    Kinv = normalizing_map(Kh)
     with np.errstate(all="ignore"):
         for j in range(w):
-            Xc = np.einsum("bni,bij->bnj", work.X - work.t[:, None, :], work.R)
+            Xc = (work.X - work.t[:, None, :]) @ work.R
             p, Z = project_to_pixels(Xc, K)
             pm = p if noise is None else p + noise[j]
-            sh = pm @ Kinv[:2, :2].T + Kinv[:2, 2]
+            sh = apply_normalizing_map(pm, Kinv)
             v = -lam * _task(work, sh, Z, choice)
             d = p - ps
-            fe[:, j] = np.sqrt(np.einsum("bni,bni->b", d, d))
-            tn[:, j] = np.sqrt(np.einsum("bi,bi->b", work.t, work.t))
+            fe[:, j] = np.sqrt((d * d).sum(axis=(1, 2)))
+            tn[:, j] = np.sqrt((work.t * work.t).sum(axis=1))
             rn[:, j] = rotation_angle(work.R)
-            tw[:, j] = np.sqrt(np.einsum("bi,bi->b", v, v))
+            tw[:, j] = np.sqrt((v * v).sum(axis=1))
             md[:, j] = Z.min(axis=1)
             vis[:, j] = in_image(p, Z, width, height).all(axis=1)
             back[:, j] = -work.t[:, 2]
-            work.R, work.t = _exp_update(work.R, work.t, dt * np.nan_to_num(v))
+            work.R, work.t = _exp_update(work.R, work.t, dt * v)  # NaN runs end at the check
     res = classify_series(fe, tn, rn, tw, md, vis, crit, work.carry)
     decided = res.code >= 0
     cols = np.where(decided, res.iteration - k0, w - 1)

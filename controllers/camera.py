@@ -90,12 +90,25 @@ def _as_points(points: np.ndarray, name: str) -> np.ndarray:
 
 def pixels_to_normalized(pixels: np.ndarray, K: np.ndarray) -> np.ndarray:
     """m = K⁻¹ p (eq. 2): pixel points (..., 2) → normalized coordinates (..., 2)."""
-    p = _as_points(pixels, "pixels")
+    return apply_normalizing_map(_as_points(pixels, "pixels"), normalizing_map(K))
+
+
+def normalizing_map(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A, b) with m = p A + b for pixel rows p: K⁻¹ of an upper-triangular K as an affine map
+    of row vectors (computed once where it is applied every step)."""
     K = np.asarray(K, dtype=float)
     fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
-    y = (p[..., 1] - cy) / fy
-    x = (p[..., 0] - cx - s * y) / fx
-    return np.stack([x, y], axis=-1)
+    A = np.array([[1.0 / fx, 0.0], [-s / (fx * fy), 1.0 / fy]])
+    return A, np.array([(s * cy / fy - cx) / fx, -cy / fy])
+
+
+def apply_normalizing_map(p: np.ndarray, Ab: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """m = p A + b (see :func:`normalizing_map`), elementwise over any leading axes."""
+    A, b = Ab
+    m = p * A[[0, 1], [0, 1]] + b
+    if A[1, 0] != 0.0:
+        m[..., 0] += A[1, 0] * p[..., 1]
+    return m
 
 
 def normalized_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -104,9 +117,11 @@ def normalized_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 
 def _apply_K(m: np.ndarray, K: np.ndarray) -> np.ndarray:
-    u = K[0, 0] * m[..., 0] + K[0, 1] * m[..., 1] + K[0, 2]
-    v = K[1, 1] * m[..., 1] + K[1, 2]
-    return np.stack([u, v], axis=-1)
+    """p = K m for rows m (..., 2): elementwise (a batched 2×2 product costs more)."""
+    p = m * K[[0, 1], [0, 1]] + K[:2, 2]
+    if K[0, 1] != 0.0:
+        p[..., 0] += K[0, 1] * m[..., 1]
+    return p
 
 
 def project(points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,11 +162,10 @@ def in_image(
     """
     p = np.asarray(pixels, dtype=float)
     u, v = p[..., 0], p[..., 1]
-    with np.errstate(invalid="ignore"):
-        return (
-            (np.asarray(depths) > 0)
-            & (u >= margin)
-            & (u <= width - 1 - margin)
-            & (v >= margin)
-            & (v <= height - 1 - margin)
-        )
+    return (
+        (np.asarray(depths) > 0)
+        & (u >= margin)
+        & (u <= width - 1 - margin)
+        & (v >= margin)
+        & (v <= height - 1 - margin)
+    )

@@ -120,11 +120,14 @@ class TwistLimit:
             )
 
     def apply(self, v: np.ndarray) -> tuple[np.ndarray, float]:
-        nl, na = float(np.linalg.norm(v[:3])), float(np.linalg.norm(v[3:]))
+        if self.max_linear == math.inf and self.max_angular == math.inf:
+            return v, 1.0
+        nl = math.sqrt(float(v[:3] @ v[:3]))
+        na = math.sqrt(float(v[3:] @ v[3:]))
         k = min(
             1.0, self.max_linear / nl if nl > 0 else 1.0, self.max_angular / na if na > 0 else 1.0
         )
-        return v * k, k
+        return (v * k if k < 1.0 else v), k
 
 
 @dataclass(frozen=True)

@@ -144,6 +144,12 @@ def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     return np.swapaxes(Vt, -1, -2) @ (np.swapaxes(U, -1, -2) / sv[..., :, None])
 
 
+_RANK_DEFICIENT = (
+    "the interaction matrix is rank deficient (LᵀL is not well positive definite): "
+    "points are collinear, coincident or too few distinct"
+)
+
+
 def least_squares(L: np.ndarray, r: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     """L⁺ r for a full-rank L (…, 2n, 6) and r (…, 2n), via the normal equations
     (LᵀL) x = Lᵀr: the same vector as ``pseudo_inverse(L) @ r`` at a fraction of the cost of
@@ -154,6 +160,16 @@ def least_squares(L: np.ndarray, r: np.ndarray, rcond: float = 1e-10) -> np.ndar
     """
     from controllers.errors import DegenerateLayoutError
 
+    if L.ndim == 2:  # one system: the common case of the servo loop, scalars where cheaper
+        Lt = L.T
+        M = Lt @ L
+        try:
+            d = np.linalg.cholesky(M).diagonal().tolist()
+        except np.linalg.LinAlgError:
+            d = [0.0, 1.0]
+        if not min(d) > rcond * max(d):
+            raise DegenerateLayoutError(_RANK_DEFICIENT)
+        return np.linalg.solve(M, Lt @ r)
     Lt = np.swapaxes(L, -1, -2)
     M = Lt @ L
     try:
@@ -162,8 +178,5 @@ def least_squares(L: np.ndarray, r: np.ndarray, rcond: float = 1e-10) -> np.ndar
         c = None
     d = None if c is None else np.diagonal(c, axis1=-2, axis2=-1)
     if d is None or np.any(~(d.min(axis=-1) > rcond * d.max(axis=-1))):
-        raise DegenerateLayoutError(
-            "the interaction matrix is rank deficient (LᵀL is not well positive definite): "
-            "points are collinear, coincident or too few distinct"
-        )
+        raise DegenerateLayoutError(_RANK_DEFICIENT)
     return np.linalg.solve(M, (Lt @ r[..., None]))[..., 0]

@@ -6,6 +6,8 @@ twist ξ for a time t becomes T_w_c · exp(t ξ^).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
@@ -18,24 +20,33 @@ def skew(w: np.ndarray) -> np.ndarray:
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """exp(ξ^) (4×4) of a twist ξ = (ν, ω) (closed form, exact for any |ω|)."""
+    """exp(ξ^) (4×4) of a twist ξ = (ν, ω) (closed form, exact for any |ω|).
+
+    R = I + a[ω]× + b[ω]×², t = (I + b[ω]× + c[ω]×²) ν with a = sin θ/θ, b = (1 − cos θ)/θ²,
+    c = (θ − sin θ)/θ³ (series near θ = 0); written with scalars (it runs every servo step).
+    """
     xi = np.asarray(xi, dtype=float)
     if xi.shape != (6,):
         raise ShapeMismatchError(f"a twist has shape (6,), got {xi.shape}")
-    v, w = xi[:3], xi[3:]
-    th = float(np.linalg.norm(w))
-    W = skew(w)
-    W2 = W @ W
+    vx, vy, vz, wx, wy, wz = xi.tolist()
+    th2 = wx * wx + wy * wy + wz * wz
+    th = math.sqrt(th2)
     if th < 1e-8:
-        a, b, c = 1.0 - th**2 / 6.0, 0.5 - th**2 / 24.0, 1.0 / 6.0 - th**2 / 120.0
+        a, b, c = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0, 1.0 / 6.0 - th2 / 120.0
     else:
-        a = np.sin(th) / th
-        b = (1.0 - np.cos(th)) / th**2
-        c = (th - np.sin(th)) / th**3
-    T = np.eye(4)
-    T[:3, :3] = np.eye(3) + a * W + b * W2
-    T[:3, 3] = (np.eye(3) + b * W + c * W2) @ v
-    return T
+        sn, cs = math.sin(th), math.cos(th)
+        a, b, c = sn / th, (1.0 - cs) / th2, (th - sn) / (th2 * th)
+    # [ω]×² = ωωᵀ − θ² I
+    xx, yy, zz, xy, xz, yz = wx * wx, wy * wy, wz * wz, wx * wy, wx * wz, wy * wz
+    W = ((0.0, -wz, wy), (wz, 0.0, -wx), (-wy, wx, 0.0))
+    W2 = ((xx - th2, xy, xz), (xy, yy - th2, yz), (xz, yz, zz - th2))
+    v = (vx, vy, vz)
+    rows = []
+    for i in range(3):
+        R = [(1.0 if i == j else 0.0) + a * W[i][j] + b * W2[i][j] for j in range(3)]
+        V = [(1.0 if i == j else 0.0) + b * W[i][j] + c * W2[i][j] for j in range(3)]
+        rows.append((*R, V[0] * v[0] + V[1] * v[1] + V[2] * v[2]))
+    return np.array([*rows, (0.0, 0.0, 0.0, 1.0)])
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
@@ -71,8 +82,11 @@ def rotation_angle(R: np.ndarray) -> np.ndarray | float:
     """The angle θ ∈ [0, π] (rad) of rotations R (..., 3, 3): cos θ = (tr R − 1)/2, clipped.
     The one rotation-angle function of the project (a float for a single 3×3)."""
     R = np.asarray(R, dtype=float)
-    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.arccos(c)) if c.ndim == 0 else np.arccos(c)
+    if R.ndim == 2:
+        c = 0.5 * (float(R[0, 0]) + float(R[1, 1]) + float(R[2, 2]) - 1.0)
+        return math.acos(min(1.0, max(-1.0, c)))
+    c = np.clip(0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0), -1.0, 1.0)
+    return np.arccos(c)
 
 
 def offset_pose(T_world_a: np.ndarray, translation: np.ndarray, theta_u: np.ndarray) -> np.ndarray:

@@ -39,7 +39,12 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from controllers.arrays import readonly
-from controllers.camera import Intrinsics, pixels_to_normalized
+from controllers.camera import (
+    Intrinsics,
+    apply_normalizing_map,
+    normalizing_map,
+    pixels_to_normalized,
+)
 from controllers.depth import DepthInput, DepthSource, DepthState, as_depth_source
 from controllers.errors import ConfigurationError, IBVSError
 from controllers.ibvs import IBVSCommand, IBVSLaw, InteractionChoice, LawConfig
@@ -290,6 +295,8 @@ class _Run:
     needs_z: bool = False
     R_star_T: np.ndarray = field(default=None)
     t_star: np.ndarray = field(default=None)
+    #: ŝ = p A + b: K̂⁻¹ as an affine map of pixel rows, computed once
+    normalize: tuple = field(default=None)
 
 
 def _control(run: _Run, frame: Frame, meas: Measurement, depth: DepthState, applied):
@@ -297,7 +304,7 @@ def _control(run: _Run, frame: Frame, meas: Measurement, depth: DepthState, appl
     setup = run.setup
     if not meas.complete:
         return None, depth, setup.z_hat_star, None, None
-    s_hat = pixels_to_normalized(meas.pixels, setup.K_hat.K)
+    s_hat = apply_normalizing_map(meas.pixels, run.normalize)
     try:
         if run.needs_z:
             z_true = np.maximum(frame.depths, 1e-6)
@@ -382,6 +389,7 @@ def servo(
     run.needs_z = setup.law.choice is not InteractionChoice.DESIRED
     run.R_star_T = setup.T_world_cam_star[:3, :3].T.copy()
     run.t_star = setup.T_world_cam_star[:3, 3].copy()
+    run.normalize = normalizing_map(setup.K_hat.K)
     trace = _TraceBuilder()
     watchers = (trace, *observers)
     state, error, k = MonitorState(), None, -1

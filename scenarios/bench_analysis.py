@@ -70,7 +70,7 @@ def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
         check_every=N,
     )
     t_b = time.perf_counter() - t
-    n_it = int(np.sum(np.isfinite(res.feature_error_px)))
+    n_it = int(res.iterations.sum())
     return {
         "map_cells": int(th.size * ph.size),
         "map_vectorized_s": t_vec,

@@ -83,6 +83,7 @@ def run_all(seed: int = 0, mc: int = 64, max_iterations: int = pc.MAX_ITERATIONS
             sc.height,
             pc.config(pc.NOISE_PX, seed + 1000, max_iterations),
             check_every=100,
+            keep_series=True,
         )
         el = time.perf_counter() - t
         div = np.array([o is Outcome.DIVERGED for o in res.outcomes])
@@ -104,7 +105,7 @@ def run_all(seed: int = 0, mc: int = 64, max_iterations: int = pc.MAX_ITERATIONS
             "departure_fraction": float(np.mean(dep >= 0)),
             "max_translation_mm_median": float(1e3 * np.median(np.nanmax(tn, axis=1))),
             "seconds": el,
-            "run_iterations_per_second": float(np.sum(np.isfinite(res.feature_error_px)) / el),
+            "run_iterations_per_second": float(res.iterations.sum() / el),
         }
         out["cases"][case] = entry
     return out
