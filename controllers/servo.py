@@ -179,8 +179,8 @@ class Trace:
 @dataclass(frozen=True, eq=False)
 class ServoResult:
     """How a run ended: the outcome and its iteration, the monitor's final state, the setup
-    (with the prediction), the trace, the per-stage timings (ms per step) and the error text
-    of a run that ended on an error or an interruption."""
+    (with the prediction), the trace, the per-stage timings (ms per step) and the message of a
+    run that ended on an error, an interruption or a law that could not be evaluated."""
 
     outcome: Outcome
     outcome_iteration: int | None
@@ -401,7 +401,7 @@ def servo(
         previous, dstate, applied = setup.taught, setup.depth_state, np.zeros(6)
         for k in range(setup.steps):
             rec, previous, dstate = _step(run, k, frame, previous, dstate, applied, state)
-            state = rec.state
+            state, error = rec.state, rec.law_error
             t0 = time.perf_counter()
             for obs in watchers:
                 obs.step(rec)
