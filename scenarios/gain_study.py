@@ -1,7 +1,8 @@
 """How the paper's unstable case ends on the robot, as a function of the gain λ.
 
-Runs ``paper_unstable`` with ideal features for several constant gains (20 ms period) and
-tabulates the outcome, when the camera left the goal and where it ended (README block "gain").
+Runs ``scenarios/cases/paper_unstable.toml`` with ideal features for several constant gains
+(20 ms period) and tabulates the outcome, when the camera left the goal and where it ended
+(README block "gain").
 
 Usage: uv run scenarios/gain_study.py [--gains 5 10 15 20 25 30] [--steps 6000] [--readme]
 """
@@ -15,8 +16,8 @@ from pathlib import Path
 
 from controllers.ibvs import ConstantGain
 from scenarios.readme_blocks import write_block
-from scenarios.robot_cases import paper_unstable
 from scenarios.runner import RunOptions, run
+from scenarios.scenario_file import load_case
 
 
 def _mm(t) -> str:
@@ -29,7 +30,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=6000)
     ap.add_argument("--readme", action="store_true")
     args = ap.parse_args(argv)
-    base = paper_unstable()[0]
+    base = load_case("paper_unstable")
     lines = [
         f"`paper_unstable` with ideal features, {args.steps} steps of "
         f"{base.control_period * 1e3:.0f} ms, for several gains "

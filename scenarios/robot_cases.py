@@ -1,8 +1,12 @@
-"""The robot scenarios (data only): the paper's cases, the planar-normal cases, the IBVS demo.
+"""The robot scenarios in Python (data only): the paper's cases, the planar-normal cases, the
+IBVS demo.
 
-Each factory returns :class:`scenarios.runner.Scenario` objects; the scripts beside this file
-pass them to :func:`scenarios.runner.main`. The desired optical camera pose is the scene's
-comfortable default (:func:`sim.scene.default_T_world_cam`: 0.9 m from the target, reachable).
+The scenarios that run are the files ``scenarios/cases/*.toml`` (``uv run scenarios/run.py``);
+these factories are their reference twins — ``tests/test_scenario_files.py`` checks each file
+equals its factory field by field — and :func:`planar_normal_choices` is how the planar files'
+n̂ were chosen (the same test checks they are still in their regions of the map).
+``scenarios/bench_loop.py`` uses :func:`ibvs_demo`. The desired optical camera pose is the
+scene's comfortable default (:func:`sim.scene.default_T_world_cam`: 0.9 m from the target).
 """
 
 from __future__ import annotations

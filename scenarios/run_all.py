@@ -1,7 +1,8 @@
 """Run every robot scenario and tabulate prediction vs observation (README block "robot").
 
-Each scenario runs with ideal features (exact projection) and, unless ``--ideal-only``, with
-rendered images + OpenCV in the loop. Recordings and JSON summaries go to ``--out``.
+The scenarios are the files ``scenarios/cases/<name>.toml`` named in :data:`ROBOT_CASES`. Each
+runs with ideal features (exact projection) and, unless ``--ideal-only``, with rendered images +
+OpenCV in the loop. Recordings and JSON summaries go to ``--out``.
 
 Usage: uv run scenarios/run_all.py [--out out/all] [--ideal-only] [--no-record] [--readme]
 """
@@ -12,17 +13,19 @@ import argparse
 import math
 from pathlib import Path
 
-from scenarios import robot_cases
 from scenarios.readme_blocks import write_block
 from scenarios.runner import RunOptions, run
+from scenarios.scenario_file import load_case
 
-GROUPS = (
-    ("paper_unstable.py", robot_cases.paper_unstable),
-    ("paper_stable.py", robot_cases.paper_stable),
-    ("paper_unstable_noise.py", robot_cases.paper_unstable_noise),
-    ("paper_stable_intrinsics.py", robot_cases.paper_stable_intrinsics),
-    ("planar_normals.py", robot_cases.planar_normals),
-    ("ibvs_demo.py", robot_cases.ibvs_demo),
+#: The robot scenarios of the table, in its order (files in scenarios/cases/).
+ROBOT_CASES = (
+    "paper_unstable",
+    "paper_stable",
+    "paper_unstable_noise",
+    "paper_stable_intrinsics",
+    "planar_green",
+    "planar_red",
+    *(f"demo_{d}_{c}" for d in ("exact", "constant") for c in ("desired", "current", "mean")),
 )
 
 
@@ -46,14 +49,14 @@ def format_cells(summary: dict) -> list[str]:
     ]
 
 
-def format_row(script: str, scn, res: dict) -> str:
+def format_row(scn, res: dict) -> str:
     """One table row: the scenario, its prediction, then the cells of each mode run."""
     first = next(iter(res.values()))
     p = first["prediction"]
     suff = p["sufficient"]
     pred = f"{'stable' if p['stable'] else 'UNSTABLE'} ({p['max_real']:+.4f}; "
     pred += f"{suff['margin']:.2f})" if suff else "n/a: K̂ ≠ K)"
-    cells = [f"`{scn.name}` ({script})", first["options"]["depth"], pred]
+    cells = [f"`{scn.name}`", first["options"]["depth"], pred]
     for summary in res.values():
         cells += format_cells(summary)
     return "| " + " | ".join(cells) + " |"
@@ -68,23 +71,18 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     modes = [("ideal", True)] + ([] if args.ideal_only else [("rendered", False)])
     rows = []
-    for script, factory in GROUPS:
-        for scn in factory():
-            res = {}
-            for mode, ideal in modes:
-                r = run(
-                    scn,
-                    RunOptions(
-                        out=args.out / mode, ideal_features=ideal, record=not args.no_record
-                    ),
-                )
-                res[mode] = r.summary
-            rows.append((script, scn, res))
+    for scn in [load_case(name) for name in ROBOT_CASES]:
+        res = {}
+        for mode, ideal in modes:
+            opts = RunOptions(out=args.out / mode, ideal_features=ideal, record=not args.no_record)
+            res[mode] = run(scn, opts).summary
+        rows.append((scn, res))
     head = ["scenario", "assumed depths", "predicted (max Re eig Q; Σμ|δ|)"]
     for mode, _ in modes:
         head += [f"observed, {mode}", "left the goal @", "final ‖s−s*‖ px / ‖t‖ mm", "agrees"]
     lines = [
-        "Every robot scenario, prediction before the run vs what the simulated Panda did "
+        "Every robot scenario (file `scenarios/cases/<scenario>.toml`), prediction before the "
+        "run vs what the simulated Panda did "
         f"(`uv run scenarios/run_all.py{' --ideal-only' if args.ideal_only else ''}`; "
         "outcome @ iteration; 'left the goal' = first iteration with ‖t‖ > 10 × its initial "
         "value; 20 ms control period):",
@@ -92,8 +90,8 @@ def main(argv=None) -> int:
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
     ]
-    for script, scn, res in rows:
-        lines.append(format_row(script, scn, res))
+    for scn, res in rows:
+        lines.append(format_row(scn, res))
     text = "\n".join(lines)
     print()
     print(text)

@@ -12,15 +12,10 @@ import pytest
 
 from controllers.outcome import Outcome, observed_stable
 from scenarios.recording import entity_paths
-from scenarios.robot_cases import (
-    ibvs_demo,
-    paper_stable,
-    paper_stable_intrinsics,
-    paper_unstable,
-    paper_unstable_noise,
-    planar_normals,
-)
 from scenarios.runner import RunOptions, run
+from scenarios.scenario_file import case_path, load_case
+
+PAPER_STABLE = str(case_path("paper_stable"))
 
 
 def ideal(tmp_path, **kw):
@@ -29,15 +24,15 @@ def ideal(tmp_path, **kw):
 
 @pytest.fixture(scope="module")
 def unstable_run(tmp_path_factory):
-    return run(paper_unstable()[0], ideal(tmp_path_factory.mktemp("unstable")))
+    return run(load_case("paper_unstable"), ideal(tmp_path_factory.mktemp("unstable")))
 
 
 def test_paper_stable_case_converges_as_predicted(tmp_path):
-    res = run(paper_stable()[0], ideal(tmp_path))
+    res = run(load_case("paper_stable"), ideal(tmp_path))
     assert res.prediction.stable and res.prediction.sufficient.holds
     assert res.outcome is Outcome.CONVERGED
     fe = res.trace.feature_error_px
-    assert len(fe) == paper_stable()[0].steps  # convergence held over the whole horizon
+    assert len(fe) == load_case("paper_stable").steps  # convergence held over the whole horizon
     assert fe[-1] < 1e-3 < fe[0]
     assert res.summary["prediction_agrees"] is True
     assert res.summary["final_translation_error_mm"] < 1e-3
@@ -60,29 +55,30 @@ def test_paper_unstable_case_diverges_after_a_slow_start(unstable_run):
 
 
 def test_noise_makes_the_unstable_case_leave_sooner(unstable_run, tmp_path):
-    noisy = run(paper_unstable_noise()[0], ideal(tmp_path, seed=3))
+    noisy = run(load_case("paper_unstable_noise"), ideal(tmp_path, seed=3))
     assert not noisy.prediction.stable
     assert observed_stable(noisy.outcome) is False
     assert noisy.summary["departure_iteration"] < unstable_run.summary["departure_iteration"]
 
 
 def test_intrinsics_error_case_matches_its_prediction(tmp_path):
-    res = run(paper_stable_intrinsics()[0], ideal(tmp_path))
+    res = run(load_case("paper_stable_intrinsics"), ideal(tmp_path))
     assert not res.prediction.intrinsics_known and res.prediction.sufficient is None
     assert observed_stable(res.outcome) == res.prediction.stable
 
 
-@pytest.mark.parametrize("scenario", planar_normals(), ids=lambda s: s.name)
-def test_planar_normal_cases_match_the_map(scenario, tmp_path):
+@pytest.mark.parametrize("name", ["planar_green", "planar_red"])
+def test_planar_normal_cases_match_the_map(name, tmp_path):
+    scenario = load_case(name)
     res = run(scenario, ideal(tmp_path))
     assert res.prediction.stable == (scenario.name == "planar_green")
     assert observed_stable(res.outcome) == res.prediction.stable
     assert res.summary["prediction_agrees"] is True
 
 
-@pytest.mark.parametrize("index", [0, 4], ids=["exact_desired", "constant_current"])
-def test_ibvs_demo_converges_from_a_large_displacement(index, tmp_path):
-    scn = ibvs_demo()[index]
+@pytest.mark.parametrize("name", ["demo_exact_desired", "demo_constant_current"])
+def test_ibvs_demo_converges_from_a_large_displacement(name, tmp_path):
+    scn = load_case(name)
     res = run(scn, ideal(tmp_path))
     assert res.outcome is Outcome.CONVERGED
     assert res.trace.feature_error_px[0] > 100.0
@@ -90,7 +86,7 @@ def test_ibvs_demo_converges_from_a_large_displacement(index, tmp_path):
 
 
 def test_deterministic_under_a_seed(tmp_path):
-    scn = dataclasses.replace(paper_unstable_noise()[0], steps=120)
+    scn = dataclasses.replace(load_case("paper_unstable_noise"), steps=120)
     a = run(scn, ideal(tmp_path, seed=5))
     b = run(scn, ideal(tmp_path, seed=5))
     c = run(scn, ideal(tmp_path, seed=6))
@@ -101,7 +97,7 @@ def test_deterministic_under_a_seed(tmp_path):
 @pytest.mark.render
 def test_rendered_features_in_the_loop_and_recording(tmp_path):
     """Render + OpenCV in the loop; the .rrd reads back with Rerun's reader; JSON summary."""
-    scn = dataclasses.replace(paper_stable()[0], steps=150)
+    scn = dataclasses.replace(load_case("paper_stable"), steps=150)
     res = run(scn, RunOptions(out=tmp_path, ideal_features=False, record=True, quiet=True))
     # converged to the noise floor of detection (see rendered_tolerance), and bounded
     assert res.outcome is Outcome.CONVERGED
@@ -136,7 +132,7 @@ def test_rendered_features_in_the_loop_and_recording(tmp_path):
 
 @pytest.mark.render
 def test_rendered_demo_converges_to_half_a_pixel(tmp_path):
-    scn = ibvs_demo()[0]
+    scn = load_case("demo_exact_desired")
     res = run(scn, RunOptions(out=tmp_path, ideal_features=False, record=False, quiet=True))
     assert res.outcome is Outcome.CONVERGED
     assert res.trace.feature_error_px[-1] < 0.5 and res.trace.feature_error_px[0] > 100
@@ -155,7 +151,7 @@ def test_interrupted_run_still_writes_its_files(tmp_path, monkeypatch):
         return real_step(self, *a, **kw)
 
     monkeypatch.setattr(sim.world.World, "step", step)
-    scn = dataclasses.replace(paper_unstable()[0], steps=200)
+    scn = dataclasses.replace(load_case("paper_unstable"), steps=200)
     with pytest.raises(KeyboardInterrupt):
         run(scn, RunOptions(out=tmp_path, ideal_features=True, record=True, quiet=True))
     summary = json.loads((tmp_path / "paper_unstable.json").read_text())
@@ -167,18 +163,20 @@ def test_unknown_options_are_rejected(tmp_path):
     from controllers.errors import ConfigurationError
 
     with pytest.raises(ConfigurationError):
-        run(paper_stable()[0], ideal(tmp_path, steps=0))
+        run(load_case("paper_stable"), ideal(tmp_path, steps=0))
     with pytest.raises(SystemExit):
-        from scenarios.cli import main
+        from scenarios.run import main
 
-        main(paper_stable, "x", ["--bogus"])
+        main([PAPER_STABLE, "--bogus"])
 
 
 @pytest.mark.parametrize("ideal_features", [True, False], ids=["ideal", "rendered"])
 def test_target_out_of_view_ends_with_features_lost(tmp_path, ideal_features):
     """A start pose that does not see the whole target ends at once with a named outcome,
     its summary written — never a wrong correspondence or a traceback."""
-    scn = dataclasses.replace(paper_stable()[0], initial_translation=(0.35, 0.0, 0.0), steps=50)
+    scn = dataclasses.replace(
+        load_case("paper_stable"), initial_translation=(0.35, 0.0, 0.0), steps=50
+    )
     res = run(
         scn, RunOptions(out=tmp_path, ideal_features=ideal_features, record=False, quiet=True)
     )
@@ -187,14 +185,22 @@ def test_target_out_of_view_ends_with_features_lost(tmp_path, ideal_features):
 
 
 def test_command_line_what_if_overrides(tmp_path):
-    from scenarios.cli import main
+    from scenarios.run import main
 
-    argv = ["--ideal-features", "--no-record", "--steps", "60", "--out", str(tmp_path)]
-    assert main(paper_stable, "x", [*argv, "--constant-depth", "0.95", "--gain", "5"]) == 0
+    argv = [
+        PAPER_STABLE,
+        "--ideal-features",
+        "--no-record",
+        "--steps",
+        "60",
+        "--out",
+        str(tmp_path),
+    ]
+    assert main([*argv, "--constant-depth", "0.95", "--gain", "5"]) == 0
     s = json.loads((tmp_path / "paper_stable.json").read_text())
     assert s["options"]["depth"] == "constant 0.95 m" and s["z_hat_star"] == [0.95] * 6
     assert s["options"]["gain"] == "ConstantGain(lam=5.0)" and s["expected"] is None
-    assert main(paper_stable, "x", [*argv, "--intrinsics", "1.1", "1.1", "1", "1"]) == 0
+    assert main([*argv, "--intrinsics", "1.1", "1.1", "1", "1"]) == 0
     s = json.loads((tmp_path / "paper_stable.json").read_text())
     assert s["prediction"]["intrinsics_known"] is False
     for bad in (
@@ -203,5 +209,5 @@ def test_command_line_what_if_overrides(tmp_path):
         ["--interaction", "median"],
     ):
         with pytest.raises(SystemExit) as exc:
-            main(paper_stable, "x", [*argv, *bad])
+            main([*argv, *bad])
         assert exc.value.code == 2

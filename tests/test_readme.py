@@ -19,14 +19,14 @@ def test_readme_shows_setup_and_run_commands():
 
 def test_readme_robot_table_matches_ideal_runs(tmp_path):
     """The ideal-feature cells of the README's robot table are what the runs give now."""
-    from scenarios.robot_cases import paper_stable, paper_unstable
     from scenarios.run_all import format_cells
     from scenarios.runner import RunOptions, run
+    from scenarios.scenario_file import load_case
 
     block = read_block("robot")
     assert block is not None
-    for factory in (paper_unstable, paper_stable):
-        scn = factory()[0]
+    for name in ("paper_unstable", "paper_stable"):
+        scn = load_case(name)
         s = run(scn, RunOptions(out=tmp_path, ideal_features=True, record=False, quiet=True))
         row = next(line for line in block.splitlines() if line.startswith(f"| `{scn.name}` "))
         assert " | ".join(format_cells(s.summary)) in row, (row, format_cells(s.summary))

@@ -1,0 +1,257 @@
+"""Scenario files (scenarios/cases/*.toml): they are the robot cases of scenarios.robot_cases,
+field by field; bad files give one clear line (exit 2 from the command line); the README's
+example file is the committed one and it runs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers.errors import ConfigurationError
+from controllers.ibvs import ConstantGain, TwistLimit
+from controllers.lie import invert
+from controllers.outcome import Outcome
+from controllers.stability import q11_matrix
+from scenarios import paper_common, robot_cases
+from scenarios.readme_blocks import README
+from scenarios.scenario_file import CASES_DIR, case_path, load_case, load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+ROBOT_FACTORIES = (
+    robot_cases.paper_unstable,
+    robot_cases.paper_stable,
+    robot_cases.paper_unstable_noise,
+    robot_cases.paper_stable_intrinsics,
+    robot_cases.planar_normals,
+    robot_cases.ibvs_demo,
+)
+REFERENCES = {s.name: s for f in ROBOT_FACTORIES for s in f()}
+
+
+def at_goal(scn):
+    """(s*, z*) of the scenario's target at its desired pose."""
+    X = scn.target.points_in(invert(scn.T_world_cam_star) @ scn.T_world_target)
+    return X[:, :2] / X[:, 2:], X[:, 2]
+
+
+def assert_same_target(a, b):
+    assert (a.name, a.style, a.texture_px) == (b.name, b.style, b.texture_px)
+    assert np.allclose(a.plate_size, b.plate_size)
+    assert np.allclose(a.points, b.points) and np.allclose(a.radii, b.radii)
+    assert (a.T_target_cam_reference is None) == (b.T_target_cam_reference is None)
+    if a.T_target_cam_reference is not None:
+        assert np.allclose(a.T_target_cam_reference, b.T_target_cam_reference)
+
+
+def assert_same_scenario(ref, got):
+    s, z = at_goal(ref)
+    for f in dataclasses.fields(ref):
+        a, b = getattr(ref, f.name), getattr(got, f.name)
+        if f.name == "target":
+            assert_same_target(a, b)
+        elif f.name == "depth":
+            assert a.describe() == b.describe()
+            for ss, zz in ((s, z), (s + 0.01, 1.1 * z)):
+                assert np.allclose(a.assumed_depths(ss, zz), b.assumed_depths(ss, zz))
+        elif isinstance(a, np.ndarray) or f.name in (
+            "initial_translation",
+            "initial_rotation",
+            "rendered_tolerance",
+            "intrinsics_factors",
+        ):
+            assert np.allclose(a, b), f.name
+        else:
+            assert a == b, (f.name, a, b)
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCES))
+def test_each_robot_case_file_is_its_python_twin(name):
+    assert_same_scenario(REFERENCES[name], load_case(name))
+
+
+def test_every_file_loads_and_is_named_after_its_stem():
+    files = sorted(CASES_DIR.glob("*.toml"))
+    assert {p.stem for p in files} >= set(REFERENCES) | {"free_paper_stable", "example"}
+    for path in files:
+        assert load_scenario(path).name == path.stem
+
+
+@pytest.mark.parametrize("case", ["stable", "unstable"])
+def test_free_camera_twins_have_the_reproduction_settings_and_outcomes(case, tmp_path):
+    from scenarios.runner import RunOptions, run
+
+    scn = load_case(f"free_paper_{case}")
+    robot = load_case(f"paper_{case}")
+    assert (scn.world, scn.features, scn.steps) == (
+        "free_camera",
+        "ideal",
+        paper_common.MAX_ITERATIONS,
+    )
+    assert scn.control_period == paper_common.DT and scn.gain == ConstantGain(paper_common.LAM)
+    assert scn.limit == TwistLimit(math.inf, math.inf)
+    want = dataclasses.replace(paper_common.criteria(), max_iterations=scn.criteria.max_iterations)
+    assert scn.criteria == want
+    assert np.allclose(scn.initial_translation, paper_common.T_INIT)
+    assert np.allclose(scn.initial_rotation, np.radians(paper_common.R_INIT_DEG))
+    assert_same_target(scn.target, robot.target)
+    assert scn.depth == robot.depth
+    res = run(scn, RunOptions(out=tmp_path, record=False, quiet=True))
+    assert res.outcome is scn.expected
+
+
+@pytest.mark.parametrize("name, stable", [("planar_green", True), ("planar_red", False)])
+def test_planar_files_assumed_normal_is_in_its_region_of_the_map(name, stable):
+    """Recompute the stability map at the file's n̂ (max Re eig Q11 for the file's own target
+    and pose, section IV-A): green must be stable, red unstable."""
+    scn = load_case(name)
+    s, z = at_goal(scn)
+    z_hat = scn.depth.assumed_depths(s, z)
+    max_real = float(np.linalg.eigvals(q11_matrix(s, z, z_hat)).real.max())
+    assert (max_real < 0) == stable, max_real
+    assert abs(max_real) > 1e-3  # not on the boundary: a clear case
+
+
+# --- bad files ---------------------------------------------------------------------------------
+VALID = """name = "bad"
+world = "panda"
+[target]
+kind = "paper"
+case = "stable"
+[depth]
+model = "paper"
+[law]
+interaction = "desired"
+gain = 10.0
+"""
+
+BAD = {
+    "unknown_key": (VALID + "gian = 3\n", "law.gian: unknown key; expected one of: interaction"),
+    "unknown_section": (VALID + "[lawz]\ngain = 3\n", "lawz: unknown section"),
+    "wrong_type": (VALID.replace('world = "panda"', 'steps = "many"'), 'steps = "many": expected'),
+    "negative_gain": (
+        VALID.replace("gain = 10.0", "gain = -1"),
+        "law.gain = -1: expected a number > 0 or a table {lambda_0, lambda_inf, slope}",
+    ),
+    "bad_interaction": (
+        VALID.replace('"desired"', '"median"'),
+        'law.interaction = "median": expected one of "desired", "current", "mean"',
+    ),
+    "bad_world": (VALID.replace('"panda"', '"mars"'), 'world = "mars": expected one of "panda"'),
+    "missing_key": (VALID.replace('model = "paper"', ""), "depth.model: missing; expected one of"),
+    "toml_syntax": (VALID + "steps = \n", "TOML syntax error"),
+    "adaptive_gain": (
+        VALID.replace("gain = 10.0", "gain = { lambda_0 = 1.0, lambda_inf = 2.0, slope = 3 }"),
+        "law.gain.lambda_0 = 1.0: expected a number ≥ lambda_inf",
+    ),
+    "explicit_length": (
+        VALID.replace('model = "paper"', 'model = "explicit"\nvalues_m = [0.9, 0.9]'),
+        "depth.values_m = [0.9, 0.9]: expected a list of 6 numbers > 0",
+    ),
+    "paper_depth_without_paper_target": (
+        VALID.replace('kind = "paper"\ncase = "stable"', 'kind = "planar_dots"\ndistance_m = 0.6'),
+        'depth.model = "paper": expected a [target] of kind "paper"',
+    ),
+    "free_camera_rendered": (
+        VALID.replace('world = "panda"', 'world = "free_camera"\nfeatures = "rendered"'),
+        'features = "rendered": expected "ideal"',
+    ),
+    "criteria_units": (
+        VALID + "[criteria]\nrotation_tol_deg = 0\n",
+        "criteria.rotation_tol_deg = 0",
+    ),
+}
+
+
+def write_bad(tmp_path, key) -> Path:
+    path = tmp_path / f"{key}.toml"
+    path.write_text(BAD[key][0])
+    return path
+
+
+@pytest.mark.parametrize("key", sorted(BAD))
+def test_bad_file_names_the_key_the_value_and_what_was_expected(key, tmp_path):
+    path = write_bad(tmp_path, key)
+    with pytest.raises(ConfigurationError) as exc:
+        load_scenario(path)
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: ") and "\n" not in msg
+    assert BAD[key][1] in msg, msg
+
+
+def test_valid_base_of_the_bad_files_loads(tmp_path):
+    path = tmp_path / "good.toml"
+    path.write_text(VALID)
+    assert load_scenario(path).name == "bad"
+
+
+def test_command_line_rejects_each_bad_file_with_one_line_and_exit_2(tmp_path):
+    """scenarios/run.py in a subprocess: exit 2, one line on stderr, nothing run (parallel)."""
+    procs = {
+        key: subprocess.Popen(
+            [
+                sys.executable,
+                "scenarios/run.py",
+                str(write_bad(tmp_path, key)),
+                "--no-record",
+                "--out",
+                str(tmp_path / "out"),
+            ],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for key in sorted(BAD)
+    }
+    for key, proc in procs.items():
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2, (key, out, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and BAD[key][1] in lines[0], (key, err)
+        assert out == ""
+    assert not (tmp_path / "out").exists()
+
+
+def test_command_line_checks_every_file_before_running_any(tmp_path, capsys):
+    from scenarios.run import main
+
+    good = str(case_path("example"))
+    out = tmp_path / "out"
+    argv = ["--ideal-features", "--no-record", "--out", str(out)]
+    assert main([good, str(write_bad(tmp_path, "bad_world")), *argv]) == 2
+    assert main([good, good, *argv]) == 2  # two files, one name: outputs would collide
+    assert main([good, "--only", "nope", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "mars" in err[0] and "example" in err[1] and "nope" in err[2]
+    assert not out.exists()
+
+
+# --- the README's example --------------------------------------------------------------------
+def readme_example() -> str:
+    text = README.read_text()
+    start = text.index("## Scenario files")
+    return re.search(r"```toml\n(.*?)```", text[start:], flags=re.DOTALL).group(1)
+
+
+def test_readme_example_is_the_committed_file():
+    assert readme_example() == case_path("example").read_text()
+    assert "uv run scenarios/run.py scenarios/cases/example.toml" in README.read_text()
+
+
+def test_readme_example_runs_to_its_expected_outcome(tmp_path):
+    from scenarios.run import main
+
+    scn = load_case("example")
+    assert scn.expected is Outcome.CONVERGED
+    argv = [str(case_path("example")), "--ideal-features", "--no-record", "--steps", "250"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "example.json").read_text())
+    assert summary["outcome"] == scn.expected.value and summary["prediction_agrees"] is True
