@@ -423,11 +423,12 @@ def servo(
 
 
 def _result(run: _Run, trace: _TraceBuilder, state, error, t_start) -> ServoResult:
+    loop_s = time.perf_counter() - t_start  # the loop itself, not the trace's assembly
     tr = trace.build(run.setup.n_points)
     state = run.setup.rule.final(state, tr.iterations)
     n = max(tr.iterations, 1)
     timings = {f"{key}_ms_per_step": 1e3 * val / n for key, val in run.cost.items()}
-    timings["loop_ms_per_step"] = 1e3 * (time.perf_counter() - t_start) / n
+    timings["loop_ms_per_step"] = 1e3 * loop_s / n
     return ServoResult(state.outcome, state.outcome_iteration, state, run.setup, tr, timings, error)
 
 

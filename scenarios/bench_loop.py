@@ -3,7 +3,9 @@
 Runs, in one process and one go: the full loop without recording, with the Rerun recording
 from a worker thread and from the loop itself, and the render-only baseline (nothing but
 ``render_wrist``, replayed along the joint path of the first loop run: the same images).
-Prints the per-step breakdown (render, extract, control, Pinocchio, physics, logging) and
+Prints the per-step breakdown (the loop's stages: measure = OpenCV extraction, control = depth
+and law, plan = Pinocchio DLS, judge = the outcome rule, observe = trace and recording,
+advance = MuJoCo physics and the wrist render) and
 each loop's rate as a fraction of the render-only rate (goal: ≥ 85 %, i.e. everything but
 rendering ≤ 15 % of a step).
 With ``--readme`` the table is written into README.md (block "loop-speed").
@@ -21,12 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.servo import STAGES  # measure, control, plan, judge, observe, advance
 from scenarios.readme_blocks import write_block
 from scenarios.robot_cases import ibvs_demo
 from scenarios.runner import RunOptions, run
 from sim.world import World, WorldConfig
-
-STAGES = ("render", "extract", "control", "kinematics", "physics", "record")
 
 
 def render_only_ms(scn, q_path: np.ndarray) -> float:
@@ -90,22 +91,25 @@ def main(argv=None) -> int:
         f"{args.steps} steps of `{scn.name}`, median of {args.rounds} interleaved rounds "
         "(`uv run scenarios/bench_loop.py`):",
         "",
-        "| per step (ms) | " + " | ".join(STAGES) + " | whole step | rate vs render-only |",
-        "|---|" + "---|" * (len(STAGES) + 2),
+        "| per step (ms) | render only | " + " | ".join(STAGES) + " | whole step | rate vs "
+        "render-only |",
+        "|---|" + "---|" * (len(STAGES) + 3),
         f"| render only (baseline) | {base:.2f} | "
-        + " | ".join("—" for _ in STAGES[1:])
+        + " | ".join("—" for _ in STAGES)
         + f" | {base:.2f} | 100 % |",
     ]
     for label, ts in timings.items():
         med = {k: float(np.median([t[k] for t in ts])) for k in ts[0]}
         cells = " | ".join(f"{med[f'{s}_ms_per_step']:.2f}" for s in STAGES)
         rate = 100 * float(np.median(ratios[label]))
-        lines.append(f"| {label} | {cells} | {med['loop_ms_per_step']:.2f} | {rate:.0f} % |")
+        lines.append(
+            f"| {label} | — | {cells} | {med['loop_ms_per_step']:.2f} | {rate:.0f} % |"
+        )
     lines += [
         "",
         "Means over each run, medians over the rounds; the whole step also counts the "
         "bookkeeping between stages; the rate is the median of the per-round ratios. "
-        "Goal: ≥ 85 % of the render-only rate.",
+        "Goals: ≥ 90 % of the render-only rate without recording, ≥ 85 % with.",
     ]
     text = "\n".join(lines)
     print(text)
