@@ -1,8 +1,11 @@
 """Dot extraction with OpenCV: sub-pixel centres, in the target's order, lost points explicit.
 
-Pipeline per frame (640×480: ~1–2 ms): grey → Otsu threshold → external contours of dark
-blobs → filters (area, circularity, convexity, a bright ring around the blob, not touching the
-image border) → intensity-weighted moments on the grey image (sub-pixel, ~0.05 px on renders).
+Pipeline per frame (640×480, tracking window: ~0.4 ms warm, ~0.8 ms right after a render):
+grey → Otsu threshold → outer contours of dark blobs → per blob, a few OpenCV calls and integer
+tests, no array work: not touching the image border nor cut by the search window, a bright ring
+around its box (box sums of an integral image), no hole, area, circularity, convexity and an
+ellipse test (area vs the ellipse of the same second moments: rejects squares, rings, cut
+dots) → intensity-weighted moments on the grey image (sub-pixel, ~0.05 px on renders).
 
 Correspondence (everything in IBVS: a swapped pair diverges in a few steps):
 
@@ -34,6 +37,9 @@ import numpy as np
 
 from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
 
+#: rows 1 and x (x = 0, 1, ...): moments of small patches as matrix products
+_BASIS = np.vstack([np.ones(4096), np.arange(4096.0)])
+
 
 def _unmatched(n: int, n_candidates: int) -> Detection:
     """A detection that reports nothing: no unambiguous correspondence."""
@@ -55,6 +61,11 @@ def _median(a: np.ndarray) -> float:
         return float(np.partition(a, k)[k])
     part = np.partition(a, (k - 1, k))
     return float((part[k - 1] + part[k]) / 2)
+
+
+def _median_rows(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=0) of an (m, 2) array, without its per-call overhead (same value)."""
+    return np.array([_median(a[:, 0]), _median(a[:, 1])])
 
 
 def previous_radius(previous: Detection | None, default: float = 20.0) -> float:
@@ -105,6 +116,9 @@ class ExtractorConfig:
     max_area_fraction: float = 0.05  # of the image area
     min_circularity: float = 0.75  # 4πA/P²
     min_convexity: float = 0.9  # A / hull area
+    #: A / area of the ellipse of the same second moments (1 for an ellipse, 0.955 for a
+    #: square), less 2 px² / A for the digitised boundary
+    min_ellipse_fill: float = 0.99
     border_margin: int = 2  # a blob whose box comes closer than this to the border is cut
     ring_min_bright: float = 0.9  # fraction of bright pixels in the ring around the blob
     gate_fraction: float = 0.4  # tracking gate, × the smallest distance between points
@@ -116,8 +130,10 @@ class ExtractorConfig:
     def __post_init__(self) -> None:
         if self.min_area <= 0 or not (0 < self.max_area_fraction < 1):
             raise ConfigurationError("bad blob area limits")
-        if not (0 < self.min_circularity <= 1 and 0 < self.min_convexity <= 1):
-            raise ConfigurationError("circularity/convexity thresholds must be in (0, 1]")
+        if not all(
+            0 < v <= 1 for v in (self.min_circularity, self.min_convexity, self.min_ellipse_fill)
+        ):
+            raise ConfigurationError("circularity/convexity/ellipse thresholds must be in (0, 1]")
         if self.border_margin < 0 or self.gate_fraction <= 0 or self.max_gate <= 0:
             raise ConfigurationError("border margin and gates must be positive")
 
@@ -220,12 +236,8 @@ class DotExtractor:
                 return _unmatched(n, len(centres))
         tracked = pixels.copy()
         found = seen.copy()
-        if previous is not None and previous.status is not DetectionStatus.UNMATCHED:
-            shift = (
-                np.median(pixels[seen] - previous.tracked[seen], axis=0)
-                if seen.any()
-                else np.zeros(2)
-            )
+        if tracking and not seen.all():  # carry the lost points along with the seen ones
+            shift = _median_rows(pixels[seen] - previous.tracked[seen]) if seen.any() else 0.0
             tracked[~seen] = previous.tracked[~seen] + shift
         pixels, seen = self._apply_faults(pixels, seen, rng)
         pixels[~seen] = np.nan
@@ -250,12 +262,12 @@ class DotExtractor:
         position, the shift being at most a gate) lies inside with its bright ring."""
         r = previous_radius(previous)
         margin = math.ceil(1.5 * gate + 2.5 * r + 4.0)
-        t = previous.tracked
+        (u0, v0), (u1, v1) = previous.tracked.min(0).tolist(), previous.tracked.max(0).tolist()
         W, H = self._size
-        x0 = max(math.floor(np.min(t[:, 0])) - margin, 0)
-        y0 = max(math.floor(np.min(t[:, 1])) - margin, 0)
-        x1 = min(math.ceil(np.max(t[:, 0])) + margin + 1, W)
-        y1 = min(math.ceil(np.max(t[:, 1])) + margin + 1, H)
+        x0 = max(math.floor(u0) - margin, 0)
+        y0 = max(math.floor(v0) - margin, 0)
+        x1 = min(math.ceil(u1) + margin + 1, W)
+        y1 = min(math.ceil(v1) + margin + 1, H)
         if x1 - x0 < 8 or y1 - y0 < 8:
             return (0, 0, W, H)
         return (x0, y0, x1, y1)
@@ -273,66 +285,97 @@ class DotExtractor:
         ox, oy, x_end, y_end = (0, 0, W, H) if roi is None else roi
         sub = img[oy:y_end, ox:x_end]
         grey = cv2.cvtColor(sub, cv2.COLOR_RGB2GRAY) if sub.ndim == 3 else sub
-        Hs, Ws = grey.shape
-        thr, binary = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+        _, binary = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
         # two-level hierarchy: outer boundaries of dark components (level 0) and their holes;
         # a dot is an outer boundary (nested inside a bright region, itself possibly a hole).
-        contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-        cfg = self._cfg
-        m = cfg.border_margin
-        out = []
-        radii = []
+        contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+        out: list[tuple[float, float]] = []
+        radii: list[float] = []
         if hierarchy is None:
             return np.zeros((0, 2)), np.zeros(0)
-        for idx, c in enumerate(contours):
-            if hierarchy[0, idx, 3] != -1 or len(c) < 5:
-                continue  # a hole boundary, or too small to be a dot
-            x, y, w, h = cv2.boundingRect(c)
-            X, Y = x + ox, y + oy
-            if X < m or Y < m or X + w > W - m or Y + h > H - m:
-                continue  # cut by (or touching) the border: centroid would be biased
-            if x < 1 or y < 1 or x + w > Ws - 1 or y + h > Hs - 1:
-                continue  # cut by the search window (then it is outside the tracking gate)
-            area = cv2.contourArea(c)
-            if area < cfg.min_area or area > self._max_area:
+        dark = cv2.integral(binary)  # 255 × the dark pixels above-left of each pixel
+        greyf, grey_sum = grey.astype(np.float32), cv2.integral(grey)
+        # per blob: integer tests on its box, then one OpenCV call per measure (no array work)
+        for c, parent in zip(contours, hierarchy[0, :, 3].tolist()):
+            if parent != -1:
+                continue  # a hole's boundary
+            box = cv2.boundingRect(c)
+            n_dark = self._ringed(box, dark, (ox, oy))
+            if n_dark < 0:
                 continue
-            perim = cv2.arcLength(c, True)
-            if perim <= 0 or 4.0 * math.pi * area / (perim * perim) < cfg.min_circularity:
-                continue
-            hull = cv2.contourArea(cv2.convexHull(c))
-            if hull <= 0 or area / hull < cfg.min_convexity:
-                continue
-            k = max(2, round(0.35 * max(w, h)))
-            x0, y0, x1, y1 = x - k, y - k, x + w + k, y + h + k
-            if x0 < 0 or y0 < 0 or x1 > Ws or y1 > Hs:
-                continue
-            ring = binary[y0:y1, x0:x1]
-            inner = ring[k:-k, k:-k]
-            n_ring = ring.size - inner.size
-            dark_ring = int(np.count_nonzero(ring)) - int(np.count_nonzero(inner))
-            if n_ring <= 0 or 1.0 - dark_ring / n_ring < cfg.ring_min_bright:
-                continue  # not a dark dot on a bright background
-            centre = self._weighted_centre(grey, binary, x, y, w, h, thr)
+            mom = cv2.moments(c)  # of the boundary polygon (through the edge pixels' centres)
+            if n_dark < mom["m00"] or not self._round(c, mom):
+                continue  # a hole (ring) leaves fewer dark pixels than the polygon's area
+            centre = self._weighted_centre(greyf, grey_sum, *box)
             if centre is not None:
-                out.append(centre + np.array([ox, oy], dtype=float))
-                radii.append(math.sqrt(area / math.pi))
+                out.append((centre[0] + ox, centre[1] + oy))
+                radii.append(math.sqrt(mom["m00"] / math.pi))
         return np.array(out, dtype=float).reshape(-1, 2), np.array(radii, dtype=float)
+
+    def _ringed(self, box, dark: np.ndarray, origin: tuple[int, int]) -> int:
+        """The number of dark pixels in a box (x, y, w, h in the window) that may hold a dot,
+        else -1. It may if not cut by (nor touching) the image border, where the centroid
+        would be biased; and if a ring of width k around it lies inside the window (so the box
+        is not cut by the window either: such a dot is outside the tracking gate) and is
+        mostly bright (``dark``: integral image of the binary, 255 per dark pixel), i.e. a
+        dark dot on a bright background."""
+        x, y, w, h = box
+        k = max(2, round(0.35 * max(w, h)))
+        x0, y0, x1, y1, X1, Y1 = x - k, y - k, x + w + k, y + h + k, x + w, y + h
+        if x0 < 0 or y0 < 0 or y1 >= dark.shape[0] or x1 >= dark.shape[1]:
+            return -1
+        m, (ox, oy), (W, H) = self._cfg.border_margin, origin, self._size
+        if x + ox < m or y + oy < m or X1 + ox > W - m or Y1 + oy > H - m:
+            return -1
+        s = dark.item
+        inner = s(Y1, X1) - s(y, X1) - s(Y1, x) + s(y, x)
+        ring = s(y1, x1) - s(y0, x1) - s(y1, x0) + s(y0, x0) - inner
+        n_ring = (x1 - x0) * (y1 - y0) - w * h
+        return inner // 255 if ring <= (1.0 - self._cfg.ring_min_bright) * 255.0 * n_ring else -1
+
+    def _round(self, contour: np.ndarray, mom: dict) -> bool:
+        """Area within limits and the shape of a (possibly foreshortened) disc: round (4πA/P²),
+        convex (A / hull area), and a filled ellipse: an ellipse has area 4π√det C (C: second
+        moments / area), a square or any parallelogram 0.955 of that, a ring, crescent or cut
+        dot less; the boundary's digitisation costs a disc up to ~1.5 px² (the limit is
+        relaxed by 2 px² / A)."""
+        cfg, area = self._cfg, mom["m00"]
+        if area < cfg.min_area or area > self._max_area:
+            return False
+        det = (mom["mu20"] * mom["mu02"] - mom["mu11"] ** 2) / area**2
+        if det <= 0 or area / (4.0 * math.pi * math.sqrt(det)) < cfg.min_ellipse_fill - 2.0 / area:
+            return False
+        perim = cv2.arcLength(contour, True)
+        if perim <= 0 or 4.0 * math.pi * area / (perim * perim) < cfg.min_circularity:
+            return False
+        hull = cv2.contourArea(cv2.convexHull(contour))
+        return hull > 0 and area / hull >= cfg.min_convexity
 
     # --- internals ----------------------------------------------------------------------
     @staticmethod
-    def _weighted_centre(grey, binary, x, y, w, h, thr) -> np.ndarray | None:
-        p = 2
-        x0, y0 = max(x - p, 0), max(y - p, 0)
-        x1, y1 = min(x + w + p, grey.shape[1]), min(y + h + p, grey.shape[0])
-        roi = grey[y0:y1, x0:x1].astype(np.float32)
-        # white level: the bright pixels of the ROI (anti-aliased edge pixels weigh partially)
-        bright = roi[binary[y0:y1, x0:x1] == 0]
-        white = _median(bright) if bright.size else float(thr) * 2.0
-        wgt = np.clip(white - roi, 0.0, None)
-        mom = cv2.moments(wgt, binaryImage=False)
-        if mom["m00"] <= 0:
-            return None
-        return np.array([x0 + mom["m10"] / mom["m00"], y0 + mom["m01"] / mom["m00"]])
+    def _weighted_centre(grey, grey_sum, x, y, w, h, p: int = 2) -> tuple[float, float] | None:
+        """Intensity-weighted centre of the blob in box (x, y, w, h) grown by p, in the window
+        (the ring test made sure it fits), on ``grey`` (float32). Weight: white − grey, clipped
+        at 0; white is the mean grey of the grown box's outer frame (p px off the blob: clear
+        of its anti-aliased edge; ``grey_sum``: integral image of the grey window), so edge
+        pixels weigh partially. Σ clip(white − g)·(1, x, y) = white·Σ(1, x, y) −
+        Σ min(g, white)·(1, x, y): the first in closed form, the second one truncation and
+        two small matrix products."""
+        x0, y0, x1, y1 = x - p, y - p, x + w + p, y + h + p
+        s = grey_sum.item
+        frame = s(y1, x1) - s(y0, x1) - s(y1, x0) + s(y0, x0)
+        frame -= s(y1 - 1, x1 - 1) - s(y0 + 1, x1 - 1) - s(y1 - 1, x0 + 1) + s(y0 + 1, x0 + 1)
+        white = frame / (2 * (x1 - x0 + y1 - y0) - 4)
+        g = grey[y0:y1, x0:x1]
+        trunc = cv2.threshold(g, white, 0, cv2.THRESH_TRUNC)[1]
+        m = _BASIS[:, : y1 - y0] @ trunc @ _BASIS[:, : x1 - x0].T  # [[Σt, Σtx], [Σty, Σtxy]]
+        n = white * (x1 - x0) * (y1 - y0)
+        m00 = n - m[0, 0]
+        if m00 <= 0:
+            return None  # nothing darker than the surround
+        m10 = n * (x1 - x0 - 1) / 2 - m[0, 1]
+        m01 = n * (y1 - y0 - 1) / 2 - m[1, 0]
+        return x0 + m10 / m00, y0 + m01 / m00
 
     def _initial_order(self, centres: np.ndarray) -> np.ndarray | None:
         n, ref, cfg = self.n_points, self._ref, self._cfg
@@ -401,7 +444,7 @@ class DotExtractor:
         lost = np.flatnonzero(~was_seen)
         if len(lost):
             if seen.sum() >= 2:
-                shift = np.median(pixels[seen] - last[seen], axis=0)
+                shift = _median_rows(pixels[seen] - last[seen])
             else:
                 shift = np.zeros(2)
             self._greedy(centres, last + shift, lost, 0.5 * gate, pixels, seen, used)

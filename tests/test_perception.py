@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -189,3 +190,71 @@ def test_depth_image_gives_the_true_depth_of_each_dot(posts):
     assert depth.shape == (480, 640)
     for (u, v), z in zip(proj.pixels, proj.depths):
         assert abs(float(depth[round(v), round(u)]) - z) < 2e-3, (u, v, z)
+
+
+# --- synthetic images: which blobs count as dots, and how exact the centre is ------------
+_S = 256  # cv2 drawing with shift=8: coordinates in 1/256 px
+
+
+def _white(h=480, w=640):
+    return np.full((h, w), 230, np.uint8)
+
+
+def _disc(img, c, r):
+    cv2.circle(img, (round(c[0] * _S), round(c[1] * _S)), round(r * _S), 20, -1, cv2.LINE_AA, 8)
+
+
+def _polygon(img, pts):
+    cv2.fillPoly(img, [np.round(np.asarray(pts) * _S).astype(np.int32)], 20, cv2.LINE_AA, 8)
+
+
+def _extractor():
+    return DotExtractor(np.array([[100.0, 100.0], [300.0, 120.0], [200.0, 300.0]]), (640, 480))
+
+
+@pytest.mark.parametrize("r", [4.0, 7.3, 12.6])
+def test_round_dot_centre_is_sub_pixel(r):
+    """An anti-aliased disc (any sub-pixel position) is a dot, its centre within 0.05 px of
+    the drawn centre, grey or RGB."""
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        c = np.array([320.0, 240.0]) + rng.uniform(-0.5, 0.5, 2)
+        img = _white()
+        _disc(img, c, r)
+        for im in (img, np.repeat(img[:, :, None], 3, axis=2)):
+            found = _extractor().candidates(im)
+            assert found.shape == (1, 2)
+            assert np.linalg.norm(found[0] - c) < 0.05, (r, c, found)
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 8.0, 20.0, 45.0])
+def test_non_round_blobs_of_a_dots_area_are_not_dots(angle_deg):
+    """Beside a round dot of area A: a square and a 3:1 ellipse of area A, a ring, at several
+    rotations: only the dot is a candidate."""
+    r = 8.0
+    area = math.pi * r * r
+    t = math.radians(angle_deg)
+    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    img = _white()
+    _disc(img, (120.3, 240.6), r)
+    half = math.sqrt(area) / 2
+    square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+    _polygon(img, square @ rot.T + (260.2, 240.4))
+    a, b = math.sqrt(3 * area / math.pi), math.sqrt(area / (3 * math.pi))
+    u = np.linspace(0, 2 * math.pi, 180, endpoint=False)
+    _polygon(img, np.c_[a * np.cos(u), b * np.sin(u)] @ rot.T + (400.7, 240.1))
+    cv2.circle(img, (520 * _S, 240 * _S), 11 * _S, 20, 6, cv2.LINE_AA, 8)  # a ring
+    found = _extractor().candidates(img)
+    assert found.shape == (1, 2), found
+    assert np.linalg.norm(found[0] - (120.3, 240.6)) < 0.05
+
+
+def test_dot_cut_by_or_touching_the_border_is_not_a_dot():
+    r = 7.0
+    for c in [(4.0, 240.0), (320.0, 475.5), (8.4, 240.0), (635.0, 100.0)]:  # cut, or 0–2 px off
+        img = _white()
+        _disc(img, c, r)
+        assert _extractor().candidates(img).shape == (0, 2), c
+    img = _white()
+    _disc(img, (20.0, 240.0), r)  # the same dot, clear of the border
+    assert _extractor().candidates(img).shape == (1, 2)
