@@ -242,6 +242,46 @@ class OutcomeRule:
         return finish(state, Outcome.ITERATION_CAP, max(iterations - 1, 0))
 
 
+def explain(state: MonitorState, criteria: OutcomeCriteria, error: str | None = None) -> str:
+    """One sentence on why a run ended as it did, with the numbers that decided it."""
+    o, k, c = state.outcome, state.outcome_iteration, criteria
+    last, best = state.last_feature_error_px, state.min_feature_error_px
+    if o is Outcome.CONVERGED:
+        return (
+            f"‖p − p*‖ and the pose error stayed below {c.feature_tol_px:g} px / "
+            f"{1e3 * c.translation_tol:g} mm / {math.degrees(c.rotation_tol):g}° for {c.dwell} "
+            f"steps (decided at iteration {k})"
+        )
+    if o is Outcome.ITERATION_CAP:
+        return (
+            f"undecided after {state.iterations} steps: ‖p − p*‖ = {last:.3g} px (min {best:.3g} "
+            f"px); converging needs < {c.feature_tol_px:g} px and the pose error below "
+            f"{1e3 * c.translation_tol:g} mm / {math.degrees(c.rotation_tol):g}° for {c.dwell} "
+            f"steps, diverging > {c.divergence_factor:g} × the minimum and > "
+            f"{c.divergence_floor_px:g} px — give it more steps or other criteria"
+        )
+    if o is Outcome.DIVERGED:
+        return (
+            f"at iteration {k} ‖p − p*‖ = {last:.3g} px against a minimum of {best:.3g} px, or "
+            f"the camera was > {1e3 * c.max_translation:g} mm off (or a value was not finite)"
+        )
+    if o is Outcome.LOCAL_MINIMUM:
+        return (
+            f"the twist stayed below {c.twist_dead:g} for {c.dwell} steps while ‖p − p*‖ = "
+            f"{last:.3g} px ≥ {c.feature_tol_px:g} px: a spurious equilibrium (e = 0, s ≠ s*)"
+        )
+    if o is Outcome.FEATURES_LOST:
+        return f"at iteration {k} a point was not seen, or nearer than {c.min_depth:g} m"
+    text = {
+        Outcome.JOINT_LIMIT: "a joint would have passed its limit",
+        Outcome.SINGULAR: "the arm reached a singular configuration",
+        Outcome.LAW_UNDEFINED: "the law could not be evaluated",
+        Outcome.INTERRUPTED: "stopped from outside",
+        Outcome.ERROR: "a project error stopped the run",
+    }.get(o, "still running")
+    return f"{text} at iteration {k}" + (f": {error}" if error else "")
+
+
 def observed_stable(outcome: Outcome | None) -> bool | None:
     """Whether an outcome shows local stability (None: the run says nothing about it)."""
     if outcome is Outcome.CONVERGED:

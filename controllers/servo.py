@@ -55,6 +55,7 @@ from controllers.outcome import (
     MonitorState,
     Outcome,
     OutcomeRule,
+    explain,
     finish,
     observed_stable,
 )
@@ -201,6 +202,11 @@ class ServoResult:
     @property
     def observed_stable(self) -> bool | None:
         return observed_stable(self.outcome)
+
+    @property
+    def reason(self) -> str:
+        """Why the run ended as it did, with the numbers that decided it."""
+        return explain(self.state, self.setup.rule.criteria, self.error)
 
     @property
     def prediction_agrees(self) -> bool | None:

@@ -22,8 +22,15 @@ from scenarios.runner import DEFAULT_OUT, RunOptions, run
 from scenarios.scenario import Scenario
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a bad command line is one line on stderr (no usage dump), exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def argument_parser(description: str, default_steps: int | None = None) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=description)
+    p = OneLineParser(description=description)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: out/)")
     p.add_argument(
         "--steps", type=int, default=default_steps, help="iteration cap (default: the scenario's)"
@@ -132,6 +139,7 @@ def options_from_args(args: argparse.Namespace) -> RunOptions:
         record=not args.no_record,
         noise_px=args.noise,
         image_every=args.image_every,
+        quiet=False,
     )
 
 

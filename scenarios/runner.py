@@ -29,9 +29,10 @@ DEFAULT_OUT = Path("out")
 
 @dataclass(frozen=True)
 class RunOptions:
-    """Choices common to every run (the command line's)."""
+    """Choices common to every run (the command line's). ``out`` None: write nothing (the
+    result is returned); the command line writes to ``out/`` by default."""
 
-    out: Path = DEFAULT_OUT
+    out: Path | None = None
     steps: int | None = None
     seed: int = 0
     #: exact projection instead of rendering + OpenCV (always so for the free camera)
@@ -42,8 +43,7 @@ class RunOptions:
     #: log the wrist image every this many steps (JPEG)
     image_every: int = 2
     noise_px: float | None = None
-    quiet: bool = False
-    write_json: bool = True
+    quiet: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,7 +146,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     sensor = build_sensor(scn, opts)
     rig = build_rig(scn, opts.seed)
     say = (lambda *a: None) if opts.quiet else print
-    out = Path(opts.out)
+    out = None if opts.out is None else Path(opts.out)
     try:
         setup = prepare(
             rig,
@@ -160,7 +160,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
         )
         say(_header(scn, opts, setup, noise))
         observers = []
-        rrd_path = out / f"{scn.name}.rrd" if opts.record else None
+        rrd_path = out / f"{scn.name}.rrd" if opts.record and out is not None else None
         if rrd_path is not None:
             out.mkdir(parents=True, exist_ok=True)
             observers.append(_recorder(scn, opts, rig, rrd_path))
@@ -169,7 +169,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
         rig.close()
     summary = _summary(scn, opts, setup, result, noise)
     json_path = None
-    if opts.write_json:
+    if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         json_path = out / f"{scn.name}.json"
         tmp = json_path.with_suffix(".json.tmp")
@@ -331,6 +331,7 @@ def _summary(scn: Scenario, opts: RunOptions, setup: ServoSetup, res: ServoResul
         "prediction": setup.prediction.to_dict(),
         "outcome": res.outcome.value,
         "outcome_iteration": res.outcome_iteration,
+        "reason": res.reason,
         "expected": None if scn.expected is None else scn.expected.value,
         "iterations": res.iterations,
         "observed_stable": res.observed_stable,
@@ -366,7 +367,7 @@ def _console_summary(s: dict) -> str:
     return "\n".join(
         [
             f"   observed: {s['outcome'].upper()} at iteration {s['outcome_iteration']} "
-            f"(of {s['iterations']} run, expected: {s['expected']})",
+            f"(of {s['iterations']} run, expected: {s['expected']}): {s['reason']}",
             f"   ‖s − s*‖: initial {f(fe['initial'])} px, min {f(fe['min'])} px "
             f"(it. {fe['min_iteration']}), at 100 {f(fe['at_100'])} px, final {f(fe['final'])} px",
             f"   final camera error: {f(s['final_translation_error_mm'])} mm, "

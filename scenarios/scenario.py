@@ -117,6 +117,27 @@ class Scenario:
         if self.expected is not None and not isinstance(self.expected, Outcome):
             raise ConfigurationError(f"expected must be an Outcome or None, got {self.expected!r}")
 
+    @classmethod
+    def from_points(cls, name: str, points_camera, depth, **fields) -> Scenario:
+        """A scenario on your own target: ``points_camera`` (n, 3) in metres in the desired
+        optical frame (drawn as dots on posts for the Panda), the desired camera at the scene's
+        default pose, ``depth`` any depth model (a plain callable f(s, z) → ẑ will do); every
+        other field by keyword (``world="free_camera"``, ``choice="current"``, ...)."""
+        from controllers.lie import invert
+        from sim.scene import default_T_world_cam
+
+        target = Target.from_camera_points(np.asarray(points_camera, dtype=float), name=name)
+        T_world_cam_star = default_T_world_cam()
+        return cls(
+            name=name,
+            description=fields.pop("description", f"{name}: {target.n_points} points"),
+            target=target,
+            T_world_target=T_world_cam_star @ invert(target.T_target_cam_reference),
+            T_world_cam_star=T_world_cam_star,
+            depth=depth,
+            **fields,
+        )
+
     @property
     def law(self) -> LawConfig:
         return LawConfig(self.choice, self.gain, self.limit)

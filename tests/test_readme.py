@@ -30,3 +30,25 @@ def test_readme_robot_table_matches_ideal_runs(tmp_path):
         s = run(scn, RunOptions(out=tmp_path, ideal_features=True, record=False, quiet=True))
         row = next(line for line in block.splitlines() if line.startswith(f"| `{scn.name}` "))
         assert " | ".join(format_cells(s.summary)) in row, (row, format_cells(s.summary))
+
+
+def test_readme_python_snippet_runs_and_says_what_the_text_says(capsys):
+    """The README's Python block runs as printed; its claims (predicted unstable, a local
+    minimum; a scale-only error converges) hold."""
+    import re
+
+    text = README.read_text()
+    m = re.search(r"<!-- snippet: python-api -->\n```python\n(.*?)```", text, flags=re.DOTALL)
+    assert m is not None
+    code = m.group(1)
+    assert len([line for line in code.splitlines() if line.strip()]) <= 10
+    ns: dict = {}
+    exec(compile(code, "README.md", "exec"), ns)
+    res = ns["res"]
+    assert res.prediction.stable is False and res.outcome.value == "local_minimum"
+    assert res.prediction.max_real > 1.0
+    out = capsys.readouterr().out
+    assert out.startswith("False local_minimum")
+    scaled = code.replace("np.full_like(z, 0.62)", "1.1 * z")
+    exec(compile(scaled, "README.md", "exec"), ns)
+    assert ns["res"].outcome.value == "converged" and ns["res"].prediction.stable
