@@ -114,7 +114,8 @@ class StepRecord:
     not planned); feature_error_px (n,): per-point ‖p_i − p_i*‖ of the exact projections;
     translation_error (3,) / R_error (3×3): the camera pose in the desired camera frame;
     sample / state: the monitor's view and verdict after this step; law_error: why the law
-    could not be evaluated, if so.
+    could not be evaluated, if so; depth: the depth source's state after this step (an
+    estimator's memo: estimates, bounds, certificates).
     """
 
     iteration: int
@@ -130,6 +131,7 @@ class StepRecord:
     sample: MonitorSample
     state: MonitorState
     law_error: str | None = None
+    depth: DepthState | None = None
 
     @property
     def twist(self) -> np.ndarray:

@@ -115,9 +115,8 @@ def _transform(T: np.ndarray) -> rr.Transform3D:
     return rr.Transform3D(translation=T[:3, 3], quaternion=_quat_xyzw(T[:3, :3]))
 
 
-def blueprint(joint_names: tuple[str, ...]) -> rrb.Blueprint:
+def blueprint() -> rrb.Blueprint:
     """The one default layout: wrist image | 3-D scene, and the time series below."""
-    del joint_names
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
@@ -184,7 +183,7 @@ class RunRecorder:
         self._trail: list[np.ndarray] = []
         self._buf = _new_buffer()
         self._rec = rr.RecordingStream(app_id)
-        self._rec.save(str(path), default_blueprint=blueprint(self._joint_names))
+        self._rec.save(str(path), default_blueprint=blueprint())
         self._rec.send_recording_name(recording_name or path.stem)
         self._log_static(K, width, height, s_star_pixels, target_points_world, mesh_parts)
         if target_plate is not None:
@@ -402,3 +401,87 @@ def entity_paths(path: Path) -> set[str]:
     for chunk in reader.stream():
         paths.add(str(chunk.entity_path))
     return paths
+
+
+# --- the recorder as an observer of the servo loop ---------------------------------------------
+class RecorderObserver:
+    """Hands every step of the loop (controllers.servo) to a :class:`RunRecorder`, made when the
+    run starts (it needs the setup: s*, K, the prediction) and closed at the end with the
+    observation beside the prediction (``summary(setup, result)``: Markdown)."""
+
+    def __init__(self, make_recorder, summary, link_poses=None) -> None:
+        self._make = make_recorder
+        self._summary = summary
+        self._link_poses = link_poses
+        self._recorder = None
+        self._setup = None
+
+    def start(self, setup) -> None:
+        self._setup = setup
+        self._recorder = self._make(setup, self._summary(setup, None))
+
+    def step(self, rec) -> None:
+        from controllers.lie import so3_log
+
+        f = rec.frame
+        act = None if rec.rig is None else rec.rig.actuation
+        n_joints = 0 if f.q is None else len(f.q)
+        self._recorder.log_step(
+            StepLog(
+                iteration=rec.iteration,
+                time=f.time,
+                pixels=rec.measurement.pixels,
+                seen=rec.measurement.seen,
+                feature_error_px=rec.feature_error_px,
+                twist=rec.twist,
+                qdot=np.zeros(n_joints) if act is None else act,
+                pose_translation=rec.translation_error,
+                pose_rotation=so3_log(rec.R_error),
+                T_world_cam=f.T_world_cam,
+                link_poses=None
+                if self._link_poses is None or f.q is None
+                else self._link_poses(f.q),
+                image=f.image,
+            )
+        )
+
+    def end(self, result) -> None:
+        if self._recorder is not None:
+            self._recorder.close(self._summary(self._setup, result))
+
+
+def recorder_observer(scn, rig, rrd_path: Path, image_every: int, threaded: bool, summary):
+    """The recorder of a scenario's run: the robot's meshes and link poses for the Panda, none
+    for the free camera; ``summary(setup, result)`` gives the Markdown text."""
+    panda = scn.world == "panda"
+    parts, link_poses, joints = (), None, ()
+    if panda:
+        from sim.robot_description import ARM_JOINT_NAMES, panda_urdf_path, share_dir
+
+        parts = robot_mesh_parts(panda_urdf_path(), share_dir())
+        links = tuple(sorted({p.link for p in parts}))
+        kin, joints = rig.kinematics, ARM_JOINT_NAMES
+
+        def link_poses(q):
+            return kin.link_poses(q, links)
+
+    def make(setup, text: str) -> RunRecorder:
+        return RunRecorder(
+            rrd_path,
+            app_id="ibvs_depth_robustness",
+            recording_name=scn.name,
+            threaded=threaded,
+            image_every=image_every,
+            target_plate=(scn.T_world_target, scn.target.plate_size) if panda else None,
+            K=setup.K.K,
+            width=scn.camera.width,
+            height=scn.camera.height,
+            s_star_pixels=setup.p_star,
+            target_points_world=scn.target.points_in(scn.T_world_target),
+            joint_names=joints,
+            mesh_parts=parts,
+            eigenvalues=setup.prediction.eigenvalues,
+            summary_text=text,
+        )
+
+    return RecorderObserver(make, summary, link_poses)

@@ -20,7 +20,7 @@ from controllers.errors import ConfigurationError
 from controllers.lie import offset_pose
 from controllers.outcome import Outcome, departure_iteration
 from controllers.sensors import IdealSensor, with_noise
-from controllers.servo import ServoResult, ServoSetup, StepRecord, Trace, prepare, servo
+from controllers.servo import ServoResult, ServoSetup, Trace, prepare, servo
 from controllers.stability import StabilityVerdict
 from scenarios.scenario import Scenario
 
@@ -163,7 +163,18 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
         rrd_path = out / f"{scn.name}.rrd" if opts.record and out is not None else None
         if rrd_path is not None:
             out.mkdir(parents=True, exist_ok=True)
-            observers.append(_recorder(scn, opts, rig, rrd_path))
+            from scenarios.recording import recorder_observer
+
+            observers.append(
+                recorder_observer(
+                    scn,
+                    rig,
+                    rrd_path,
+                    opts.image_every,
+                    opts.record_threaded,
+                    lambda setup, res: _markdown(scn, setup.prediction, res),
+                )
+            )
         result = servo(rig, sensor, scn.depth, setup, observers, seed=opts.seed)
     finally:
         rig.close()
@@ -198,95 +209,6 @@ def _header(scn: Scenario, opts: RunOptions, setup: ServoSetup, noise: float) ->
 
 def _fmt_vec(v, scale=1.0, nd=3) -> str:
     return "(" + ", ".join(f"{scale * x:+.{nd}f}" for x in v) + ")"
-
-
-# --- the recorder as an observer ----------------------------------------------------------------
-class RecorderObserver:
-    """Hands every step to a :class:`scenarios.recording.RunRecorder`; closes it at the end
-    with the observation beside the prediction."""
-
-    def __init__(self, scn: Scenario, make_recorder, link_poses=None) -> None:
-        self._scn = scn
-        self._make = make_recorder
-        self._link_poses = link_poses
-        self._recorder = None
-
-    def start(self, setup: ServoSetup) -> None:
-        self._recorder = self._make(setup, _markdown(self._scn, setup.prediction, None))
-
-    def step(self, rec: StepRecord) -> None:
-        from scenarios.recording import StepLog
-
-        f = rec.frame
-        actuation = (
-            np.zeros(0) if rec.rig is None or rec.rig.actuation is None else rec.rig.actuation
-        )
-        self._recorder.log_step(
-            StepLog(
-                iteration=rec.iteration,
-                time=f.time,
-                pixels=rec.measurement.pixels,
-                seen=rec.measurement.seen,
-                feature_error_px=rec.feature_error_px,
-                twist=rec.twist,
-                qdot=actuation if len(actuation) else np.zeros(7 if f.q is not None else 0),
-                pose_translation=rec.translation_error,
-                pose_rotation=_theta_u(rec.R_error),
-                T_world_cam=f.T_world_cam,
-                link_poses=None
-                if self._link_poses is None or f.q is None
-                else self._link_poses(f.q),
-                image=f.image,
-            )
-        )
-
-    def end(self, result: ServoResult) -> None:
-        if self._recorder is not None:
-            self._recorder.close(_markdown(self._scn, result.prediction, result))
-
-
-def _theta_u(R: np.ndarray) -> np.ndarray:
-    from controllers.lie import so3_log
-
-    return so3_log(R)
-
-
-def _recorder(scn: Scenario, opts: RunOptions, rig, rrd_path: Path) -> RecorderObserver:
-    from scenarios.recording import RunRecorder, robot_mesh_parts
-
-    panda = scn.world == "panda"
-    if panda:
-        from sim.robot_description import ARM_JOINT_NAMES, panda_urdf_path, share_dir
-
-        parts = robot_mesh_parts(panda_urdf_path(), share_dir())
-        links = tuple(sorted({p.link for p in parts}))
-        kin = rig.kinematics
-
-        def link_poses(q):
-            return kin.link_poses(q, links)
-    else:
-        parts, link_poses, ARM_JOINT_NAMES = (), None, ()
-
-    def make(setup: ServoSetup, text: str) -> RunRecorder:
-        return RunRecorder(
-            rrd_path,
-            app_id="ibvs_depth_robustness",
-            recording_name=scn.name,
-            threaded=opts.record_threaded,
-            image_every=opts.image_every,
-            target_plate=(scn.T_world_target, scn.target.plate_size) if panda else None,
-            K=setup.K.K,
-            width=scn.camera.width,
-            height=scn.camera.height,
-            s_star_pixels=setup.p_star,
-            target_points_world=scn.target.points_in(scn.T_world_target),
-            joint_names=ARM_JOINT_NAMES,
-            mesh_parts=parts,
-            eigenvalues=setup.prediction.eigenvalues,
-            summary_text=text,
-        )
-
-    return RecorderObserver(scn, make, link_poses)
 
 
 # --- summaries ----------------------------------------------------------------------------------
