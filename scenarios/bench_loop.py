@@ -25,8 +25,8 @@ import numpy as np
 
 from controllers.servo import STAGES  # measure, control, plan, judge, observe, advance
 from scenarios.readme_blocks import write_block
-from scenarios.robot_cases import ibvs_demo
 from scenarios.runner import RunOptions, run
+from scenarios.scenario_file import load_case
 from sim.world import World, WorldConfig
 
 
@@ -63,7 +63,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="interleaved repetitions (median)")
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = ap.parse_args(argv)
-    scn = dataclasses.replace(ibvs_demo()[1], steps=args.steps, hold_convergence=True)
+    scn = dataclasses.replace(
+        load_case("demo_exact_current"), steps=args.steps, hold_convergence=True
+    )
     # interleaved rounds: every variant and the baseline once per round, so that the machine's
     # load drifts hit all of them alike; each figure is the median over the rounds
     timings = {label: [] for label, _, _ in VARIANTS}
@@ -102,9 +104,7 @@ def main(argv=None) -> int:
         med = {k: float(np.median([t[k] for t in ts])) for k in ts[0]}
         cells = " | ".join(f"{med[f'{s}_ms_per_step']:.2f}" for s in STAGES)
         rate = 100 * float(np.median(ratios[label]))
-        lines.append(
-            f"| {label} | — | {cells} | {med['loop_ms_per_step']:.2f} | {rate:.0f} % |"
-        )
+        lines.append(f"| {label} | — | {cells} | {med['loop_ms_per_step']:.2f} | {rate:.0f} % |")
     lines += [
         "",
         "Means over each run, medians over the rounds; the whole step also counts the "

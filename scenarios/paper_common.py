@@ -14,7 +14,6 @@ Free-camera settings (the paper gives neither λ nor the iteration period):
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -33,19 +32,9 @@ MAX_ITERATIONS = 3000
 
 
 def criteria(max_iterations: int = MAX_ITERATIONS) -> OutcomeCriteria:
-    """The outcome criteria of the free-camera scenarios (documented in controllers.outcome)."""
-    return OutcomeCriteria(
-        feature_tol_px=0.5,
-        translation_tol=1e-4,
-        rotation_tol=math.radians(0.01),
-        dwell=10,
-        twist_dead=1e-6,
-        divergence_factor=50.0,
-        divergence_floor_px=50.0,
-        max_translation=0.5,
-        min_depth=0.05,
-        max_iterations=max_iterations,
-    )
+    """The outcome criteria of the free-camera scenarios: the monitor's defaults
+    (controllers.outcome.OutcomeCriteria), but a camera 0.5 m off has diverged."""
+    return OutcomeCriteria(max_translation=0.5, max_iterations=max_iterations)
 
 
 def config(noise_px: float = 0.0, seed: int = 0, max_iterations: int = MAX_ITERATIONS):

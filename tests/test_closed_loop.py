@@ -211,3 +211,21 @@ def test_command_line_what_if_overrides(tmp_path):
         with pytest.raises(SystemExit) as exc:
             main([*argv, *bad])
         assert exc.value.code == 2
+
+
+@pytest.mark.render
+def test_rendered_teaching_is_noise_free_even_with_image_noise():
+    """s* is taught once, carefully: with σ = 1 px on the measurements, the taught desired
+    points are the clean detection (the old runner taught them noisy: up to 1.24 px off the
+    exact projection) and the prediction is computed from them."""
+    scn = dataclasses.replace(load_case("paper_unstable_noise"), steps=5)
+    assert scn.noise_px == 1.0
+    res = run(scn, RunOptions(ideal_features=False))
+    setup = res.result.setup
+    err = np.linalg.norm(setup.p_star - setup.p_star_exact, axis=1)
+    assert err.max() < 0.3, err
+    clean = run(dataclasses.replace(scn, noise_px=0.0), RunOptions(ideal_features=False))
+    np.testing.assert_array_equal(setup.p_star, clean.result.setup.p_star)
+    # the measurements themselves are noisy: ~σ·√2 per point away from the clean ones
+    d = res.trace.pixels[0] - clean.trace.pixels[0]
+    assert 0.3 < float(np.sqrt(np.mean(np.sum(d**2, axis=1)))) < 3.0

@@ -1,6 +1,9 @@
-"""Scenario files (scenarios/cases/*.toml): they are the robot cases of scenarios.robot_cases,
-field by field; bad files give one clear line (exit 2 from the command line); the README's
-example file is the committed one and it runs."""
+"""Scenario files (scenarios/cases/*.toml): every file loads; the planar files' assumed normals
+sit in their regions of the map; the free-camera twins carry the reproduction's settings; bad
+files give one clear line (exit 2 from the command line); the README's example file is the
+committed one and it runs. (When the robot cases moved from Python factories to these files,
+each file was checked field by field against its factory — commit 856aca3 — and the factories
+were then removed: the files are the one source.)"""
 
 from __future__ import annotations
 
@@ -20,20 +23,25 @@ from controllers.ibvs import ConstantGain, TwistLimit
 from controllers.lie import invert
 from controllers.outcome import Outcome
 from controllers.stability import q11_matrix
-from scenarios import paper_common, robot_cases
+from scenarios import paper_common
 from scenarios.readme_blocks import README
 from scenarios.scenario_file import CASES_DIR, case_path, load_case, load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
-ROBOT_FACTORIES = (
-    robot_cases.paper_unstable,
-    robot_cases.paper_stable,
-    robot_cases.paper_unstable_noise,
-    robot_cases.paper_stable_intrinsics,
-    robot_cases.planar_normals,
-    robot_cases.ibvs_demo,
-)
-REFERENCES = {s.name: s for f in ROBOT_FACTORIES for s in f()}
+ROBOT_CASES = {
+    "paper_unstable",
+    "paper_stable",
+    "paper_unstable_noise",
+    "paper_stable_intrinsics",
+    "planar_green",
+    "planar_red",
+    "demo_exact_desired",
+    "demo_exact_current",
+    "demo_exact_mean",
+    "demo_constant_desired",
+    "demo_constant_current",
+    "demo_constant_mean",
+}
 
 
 def at_goal(scn):
@@ -51,35 +59,9 @@ def assert_same_target(a, b):
         assert np.allclose(a.T_target_cam_reference, b.T_target_cam_reference)
 
 
-def assert_same_scenario(ref, got):
-    s, z = at_goal(ref)
-    for f in dataclasses.fields(ref):
-        a, b = getattr(ref, f.name), getattr(got, f.name)
-        if f.name == "target":
-            assert_same_target(a, b)
-        elif f.name == "depth":
-            assert a.describe() == b.describe()
-            for ss, zz in ((s, z), (s + 0.01, 1.1 * z)):
-                assert np.allclose(a.assumed_depths(ss, zz), b.assumed_depths(ss, zz))
-        elif isinstance(a, np.ndarray) or f.name in (
-            "initial_translation",
-            "initial_rotation",
-            "rendered_tolerance",
-            "intrinsics_factors",
-        ):
-            assert np.allclose(a, b), f.name
-        else:
-            assert a == b, (f.name, a, b)
-
-
-@pytest.mark.parametrize("name", sorted(REFERENCES))
-def test_each_robot_case_file_is_its_python_twin(name):
-    assert_same_scenario(REFERENCES[name], load_case(name))
-
-
 def test_every_file_loads_and_is_named_after_its_stem():
     files = sorted(CASES_DIR.glob("*.toml"))
-    assert {p.stem for p in files} >= set(REFERENCES) | {"free_paper_stable", "example"}
+    assert {p.stem for p in files} >= ROBOT_CASES | {"free_paper_stable", "example"}
     for path in files:
         assert load_scenario(path).name == path.stem
 
