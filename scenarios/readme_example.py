@@ -1,7 +1,8 @@
-"""Run the README's copy-paste example and write its output into the README (block
-"example-output"), so the numbers shown there are the ones the code prints.
+"""Run the documented copy-paste example (the paper's 6 % case, docs/architecture.md) and,
+with ``--readme``, write its output into the page (block "example-output"), so the numbers
+shown there are the ones the code prints.
 
-Usage: uv run scenarios/readme_example.py
+Usage: uv run scenarios/readme_example.py [--readme]
 """
 
 from __future__ import annotations
@@ -9,11 +10,14 @@ from __future__ import annotations
 import contextlib
 import io
 import re
+import sys
 
-from scenarios.readme_blocks import README, write_block
+from scenarios.readme_blocks import page, write_block
+
+PAGE = page("example-output")
 
 
-def example_code(readme=README) -> str:
+def example_code(readme=PAGE) -> str:
     """The first ```python block after the heading line mentioning the 6 % example."""
     text = readme.read_text()
     start = text.index("The paper's 6 % example")
@@ -21,7 +25,7 @@ def example_code(readme=README) -> str:
     return m.group(1)
 
 
-def run_example(readme=README) -> str:
+def run_example(readme=PAGE) -> str:
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         exec(compile(example_code(readme), "README example", "exec"), {})
@@ -31,7 +35,8 @@ def run_example(readme=README) -> str:
 def main() -> int:
     out = run_example()
     print(out, end="")
-    write_block("example-output", "scenarios/readme_example.py", f"```text\n{out}```")
+    if "--readme" in sys.argv[1:]:
+        write_block("example-output", "scenarios/readme_example.py", f"```text\n{out}```")
     return 0
 
 

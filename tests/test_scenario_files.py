@@ -216,16 +216,19 @@ def test_command_line_checks_every_file_before_running_any(tmp_path, capsys):
     assert not out.exists()
 
 
-# --- the README's example --------------------------------------------------------------------
-def readme_example() -> str:
-    text = README.read_text()
-    start = text.index("## Scenario files")
-    return re.search(r"```toml\n(.*?)```", text[start:], flags=re.DOTALL).group(1)
+# --- the documented example ------------------------------------------------------------------
+FORMAT_PAGE = REPO / "docs" / "scenario-files.md"
 
 
-def test_readme_example_is_the_committed_file():
-    assert readme_example() == case_path("example").read_text()
-    assert "uv run scenarios/run.py scenarios/cases/example.toml" in README.read_text()
+def documented_example() -> str:
+    text = FORMAT_PAGE.read_text()
+    return re.search(r"```toml\n(.*?)```", text, flags=re.DOTALL).group(1)
+
+
+def test_documented_example_is_the_committed_file():
+    assert documented_example() == case_path("example").read_text()
+    assert "uv run scenarios/run.py scenarios/cases/example.toml" in FORMAT_PAGE.read_text()
+    assert "docs/scenario-files.md" in README.read_text()  # the README links to the format
 
 
 def test_readme_example_runs_to_its_expected_outcome(tmp_path):
