@@ -64,6 +64,7 @@ from controllers.sensors import FeatureSensor, Measurement
 from controllers.stability import StabilityVerdict, predict
 
 _NAN6 = readonly(np.full(6, np.nan))
+_ZERO6 = readonly(np.zeros(6))
 STAGES = ("measure", "control", "plan", "judge", "observe", "advance")
 
 
@@ -327,21 +328,21 @@ def _control(run: _Run, frame: Frame, meas: Measurement, depth: DepthState, appl
 def _judge(run: _Run, k: int, frame: Frame, meas: Measurement, command, law_error):
     """The true errors of frame k and the monitor's sample of them."""
     d = frame.pixels - run.setup.p_star_exact
-    fe_i = np.sqrt(np.einsum("ij,ij->i", d, d))
+    fe2 = (d * d).sum(axis=1)
     T = frame.T_world_cam
     t_err = run.R_star_T @ (T[:3, 3] - run.t_star)
     R_err = run.R_star_T @ T[:3, :3]
-    v = np.zeros(6) if command is None else command.v
+    v = _ZERO6 if command is None else command.v
     sample = MonitorSample(
         iteration=k,
-        feature_error_px=math.sqrt(float(d.ravel() @ d.ravel())),
+        feature_error_px=math.sqrt(float(fe2.sum())),
         translation_error=math.sqrt(float(t_err @ t_err)),
         rotation_error=rotation_angle(R_err),
         twist_norm=math.sqrt(float(v @ v)),
-        min_depth=float(frame.depths.min()),
+        min_depth=float(frame.points_cam[:, 2].min()),
         all_visible=meas.complete,
     )
-    return fe_i, t_err, R_err, sample
+    return np.sqrt(fe2), t_err, R_err, sample
 
 
 def _step(run: _Run, k: int, frame: Frame, previous: Measurement, depth, applied, state):

@@ -93,7 +93,7 @@ class FreeCamera:
         P = (self.points_world - T[:3, 3]) @ T[:3, :3]
         pixels, Z = project_to_pixels(P, self._K)
         visible = in_image(pixels, Z, self.width, self.height)
-        return Frame(self._time, T.copy(), P, pixels, visible)
+        return Frame(self._time, T, P, pixels, visible)  # T is never changed in place
 
     def reset(self, T_world_cam: np.ndarray, image: bool = False) -> Frame:
         """Put the camera at ``T_world_cam`` (optical frame), time 0."""
