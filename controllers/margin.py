@@ -233,6 +233,17 @@ def _search_upper(s, z_hat, directions: np.ndarray, rng, refine: int):
     return best, 1.0 + best * best_u
 
 
+def certified_margin(s_star, z_hat, seed: int = 0) -> tuple[float, float]:
+    """(ρ_lo, ρ_paper) alone, without the search for an upper bound (cheap: for a per-step
+    certificate). Same ρ_lo as :func:`robustness_margin`."""
+    s = as_points(s_star, "s_star")
+    z_hat = as_depths(z_hat, s.shape[0], "z_hat")
+    M = point_terms(s, z_hat)
+    paper = paper_box_bound(s, z_hat)
+    lyap = max(lyapunov_bound(M)[0], lyapunov_bound(M, _improve_P(M, seed=seed))[0])
+    return max(paper, lyap), paper
+
+
 def robustness_margin(
     s_star, z_hat, *, search_directions: int = 64, refine: int = 60, seed: int = 0
 ) -> RobustnessMargin:
