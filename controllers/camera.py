@@ -17,6 +17,7 @@ centres at integer coordinates, hence the −1: W/2 would be a half-pixel error)
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +41,8 @@ class Intrinsics:
     skew: float = 0.0
 
     def __post_init__(self) -> None:
+        for key in ("fx", "fy", "cx", "cy", "skew"):
+            object.__setattr__(self, key, _real_number(getattr(self, key), key))
         vals = (self.fx, self.fy, self.cx, self.cy, self.skew)
         if not all(math.isfinite(v) for v in vals):
             raise NonFiniteError(f"intrinsics must be finite, got {vals}")
@@ -49,8 +52,12 @@ class Intrinsics:
     @classmethod
     def from_fovy(cls, fovy_deg: float, width: int, height: int) -> Intrinsics:
         """K of a MuJoCo camera: f = ½H/tan(½fovy), cx = (W−1)/2, cy = (H−1)/2."""
+        fovy_deg = _real_number(fovy_deg, "fovy")
         if not (0.0 < fovy_deg < 180.0):
             raise InvalidInputError(f"fovy must be in (0, 180) degrees, got {fovy_deg}")
+        for key, v in (("width", width), ("height", height)):
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+                raise InvalidInputError(f"image {key} must be an integer (px), got {v!r}")
         if width <= 0 or height <= 0:
             raise InvalidInputError(f"image size must be positive, got {width}x{height}")
         f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2.0)
@@ -58,11 +65,7 @@ class Intrinsics:
 
     @classmethod
     def from_matrix(cls, K: np.ndarray) -> Intrinsics:
-        K = np.asarray(K, dtype=float)
-        if K.shape != (3, 3):
-            raise ShapeMismatchError(f"K must be 3x3, got shape {K.shape}")
-        if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
-            raise InvalidInputError(f"K must be upper triangular with K[2] = (0, 0, 1), got {K}")
+        K = as_intrinsics_matrix(K)
         return cls(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], skew=K[0, 1])
 
     @property
@@ -79,8 +82,39 @@ class Intrinsics:
         )
 
 
+def _real_number(v, name: str) -> float:
+    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real):
+        raise InvalidInputError(f"{name} must be a real number, got {v!r}")
+    return float(v)
+
+
+def as_intrinsics_matrix(K, name: str = "K") -> np.ndarray:
+    """Validate a pinhole matrix K (eq. 2): real 3×3, finite, [[fx, s, cx], [0, fy, cy],
+    [0, 0, 1]] with fx, fy > 0 (the rules of :class:`Intrinsics`); returns a float copy. The
+    one check of every function that takes a K (done once, not in the servo loop)."""
+    from controllers.interaction import as_real
+
+    K = np.array(as_real(K, name))
+    if K.shape != (3, 3):
+        raise ShapeMismatchError(f"{name} must be 3×3, got shape {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    if K[1, 0] != 0.0 or not np.allclose(K[2], [0.0, 0.0, 1.0], rtol=0.0, atol=1e-12):
+        raise InvalidInputError(
+            f"{name} must be upper triangular with last row (0, 0, 1), got {K.tolist()}"
+        )
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise InvalidInputError(
+            f"{name}: focal lengths must be > 0 px, got fx={K[0, 0]}, fy={K[1, 1]}"
+        )
+    K[2] = (0.0, 0.0, 1.0)
+    return K
+
+
 def _as_points(points: np.ndarray, name: str) -> np.ndarray:
-    p = np.asarray(points, dtype=float)
+    from controllers.interaction import as_real
+
+    p = as_real(points, name)
     if p.ndim < 1 or p.shape[-1] != 2:
         raise ShapeMismatchError(f"{name} must have shape (..., 2), got {p.shape}")
     if not np.all(np.isfinite(p)):
@@ -90,13 +124,13 @@ def _as_points(points: np.ndarray, name: str) -> np.ndarray:
 
 def pixels_to_normalized(pixels: np.ndarray, K: np.ndarray) -> np.ndarray:
     """m = K⁻¹ p (eq. 2): pixel points (..., 2) → normalized coordinates (..., 2)."""
-    return apply_normalizing_map(_as_points(pixels, "pixels"), normalizing_map(K))
+    return apply_normalizing_map(_as_points(pixels, "pixels"), normalizing_map(K))  # checks K
 
 
 def normalizing_map(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(A, b) with m = p A + b for pixel rows p: K⁻¹ of an upper-triangular K as an affine map
-    of row vectors (computed once where it is applied every step)."""
-    K = np.asarray(K, dtype=float)
+    of row vectors (computed once where it is applied every step; K is validated here)."""
+    K = as_intrinsics_matrix(K)
     fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
     A = np.array([[1.0 / fx, 0.0], [-s / (fx * fy), 1.0 / fy]])
     return A, np.array([(s * cy / fy - cx) / fx, -cy / fy])
@@ -113,7 +147,7 @@ def apply_normalizing_map(p: np.ndarray, Ab: tuple[np.ndarray, np.ndarray]) -> n
 
 def normalized_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     """p = K m (eq. 2): normalized coordinates (..., 2) → pixels (..., 2)."""
-    return _apply_K(_as_points(points, "normalized points"), np.asarray(K, dtype=float))
+    return _apply_K(_as_points(points, "normalized points"), as_intrinsics_matrix(K))
 
 
 def _apply_K(m: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ at s = s* (ẑ* for Q = −L̂⁺L).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -30,6 +31,22 @@ class DepthDistribution(Protocol):
     def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray: ...
 
     def describe(self) -> str: ...
+
+
+def _number(v, name: str) -> float:
+    """A real number (not a bool, a string or None) as a float: InvalidInputError otherwise."""
+    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real):
+        raise InvalidInputError(f"{name} must be a real number, got {v!r}")
+    return float(v)
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """A seed of numpy's generators: an integer ≥ 0 (numpy's own error otherwise)."""
+    if isinstance(seed, bool | np.bool_) or not isinstance(seed, numbers.Integral):
+        raise InvalidInputError(f"{name} must be an integer ≥ 0, got {seed!r}")
+    if seed < 0:
+        raise InvalidInputError(f"{name} must be ≥ 0, got {seed}")
+    return int(seed)
 
 
 def _checked(s: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +72,7 @@ class ConstantDepth:
     value: float
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "value", _number(self.value, "constant depth"))
         if not (math.isfinite(self.value) and self.value > 0):
             raise NonPositiveDepthError(f"constant depth must be finite and > 0, got {self.value}")
 
@@ -85,6 +103,7 @@ class ScaledDepth:
     scale: float
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "scale", _number(self.scale, "depth scale"))
         if not (math.isfinite(self.scale) and self.scale > 0):
             raise InvalidInputError(f"depth scale must be finite and > 0, got {self.scale}")
 
@@ -126,6 +145,12 @@ class PlanarDepth:
     distance: float = 1.0
 
     def __post_init__(self) -> None:
+        for key in ("theta", "phi", "distance"):
+            object.__setattr__(self, key, _number(getattr(self, key), f"plane {key}"))
+        if not (math.isfinite(self.theta) and math.isfinite(self.phi)):
+            raise InvalidInputError(
+                f"plane angles θ̂, φ̂ must be finite, got {self.theta}, {self.phi}"
+            )
         if not (math.isfinite(self.distance) and self.distance > 0):
             raise InvalidInputError(f"plane distance d̂ must be finite and > 0, got {self.distance}")
 
@@ -157,12 +182,22 @@ class PerturbedDepth:
     errors: tuple[float, ...]
 
     def __post_init__(self) -> None:
+        if isinstance(self.errors, str) or not hasattr(self.errors, "__len__"):
+            raise InvalidInputError(f"per-point errors must be a sequence, got {self.errors!r}")
+        errors = tuple(_number(e, "per-point error") for e in self.errors)
+        if not errors:
+            raise InvalidInputError("per-point errors: at least one point is needed")
+        object.__setattr__(self, "errors", errors)
         if any(not math.isfinite(e) or e <= -1.0 for e in self.errors):
             raise InvalidInputError(f"per-point errors must be finite and > −1, got {self.errors}")
 
     @classmethod
     def draw(cls, n: int, bound: float, seed: int) -> PerturbedDepth:
         """ε_i uniform in [−bound, bound], from ``np.random.default_rng(seed)``."""
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+            raise InvalidInputError(f"number of points n must be an integer ≥ 1, got {n!r}")
+        seed = check_seed(seed)
+        bound = _number(bound, "perturbation bound")
         if not (0.0 <= bound < 1.0):
             raise InvalidInputError(f"perturbation bound must be in [0, 1), got {bound}")
         rng = np.random.default_rng(seed)
@@ -187,7 +222,13 @@ class ExplicitDepth:
     values: tuple[float, ...] = field()
 
     def __post_init__(self) -> None:
-        as_depths(np.asarray(self.values), len(self.values), "explicit depths")
+        if isinstance(self.values, str) or not hasattr(self.values, "__len__"):
+            raise InvalidInputError(f"explicit depths must be a sequence, got {self.values!r}")
+        values = tuple(_number(v, "explicit depth") for v in self.values)
+        if not values:
+            raise InvalidInputError("explicit depths: at least one point is needed")
+        as_depths(np.asarray(values), len(values), "explicit depths")
+        object.__setattr__(self, "values", values)
 
     def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
         s = as_points(s)

@@ -9,7 +9,8 @@ Bad *input* raises one of these with a specific message. A *run* that goes wrong
     │   ├── TooFewPointsError          fewer than 3 points
     │   ├── NonFiniteError             NaN / inf in an input
     │   ├── ShapeMismatchError         arrays of mismatched lengths or shapes
-    │   └── DegenerateLayoutError      rank-deficient L̂ (collinear / coincident points)
+    │   ├── DegenerateLayoutError      rank-deficient L̂ (collinear / coincident points)
+    │   └── IllConditionedError        an answer double precision cannot give (units, extremes)
     ├── ConfigurationError (also a ValueError)   unknown scenario option, bad parameter
     │   └── IKConvergenceError          inverse kinematics could not reach a pose
     └── RenderingUnavailableError      no headless OpenGL platform
@@ -44,6 +45,13 @@ class ShapeMismatchError(InvalidInputError):
 
 class DegenerateLayoutError(InvalidInputError):
     """The (estimated) interaction matrix is rank deficient (collinear or coincident points)."""
+
+
+class IllConditionedError(InvalidInputError):
+    """The inputs are valid but the answer cannot be computed reliably in double precision:
+    magnitudes in mismatched units (pixels where normalized coordinates are expected, depths
+    far from the layout's scale) or ẑ/z ratios too extreme to resolve. Refused, rather than
+    answered wrongly; the message names the magnitudes."""
 
 
 class ConfigurationError(IBVSError, ValueError):

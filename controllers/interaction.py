@@ -8,9 +8,14 @@ the same frame. Everything is vectorized over points and over any leading batch 
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from controllers.errors import (
+    DegenerateLayoutError,
+    IllConditionedError,
+    InvalidInputError,
     NonFiniteError,
     NonPositiveDepthError,
     ShapeMismatchError,
@@ -20,9 +25,36 @@ from controllers.errors import (
 MIN_POINTS = 3
 
 
+def as_real(x, name: str) -> np.ndarray:
+    """``x`` as a float array; a complex, string or object input is an InvalidInputError (never
+    silently truncated to its real part, never numpy's own exception). The one converter of
+    every validator of the analysis API."""
+    arr = np.asarray(x) if not isinstance(x, np.ndarray) else x
+    kind = arr.dtype.kind
+    if kind == "c":
+        raise InvalidInputError(f"{name} must be real, got complex values")
+    if kind not in "biuf":
+        try:
+            arr = np.asarray(arr, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidInputError(
+                f"{name} must be an array of real numbers, got {type(x).__name__}"
+            ) from None
+    return np.asarray(arr, dtype=float)
+
+
+def as_index(j, n: int, name: str = "j") -> int:
+    """A 0-based index in [0, n): an integer (not a bool, not a float, not a string)."""
+    if isinstance(j, bool | np.bool_) or not isinstance(j, numbers.Integral):
+        raise InvalidInputError(f"{name} must be an integer index, got {j!r}")
+    if not 0 <= int(j) < n:
+        raise InvalidInputError(f"{name} must be in [0, {n}), got {j}")
+    return int(j)
+
+
 def as_points(s: np.ndarray, name: str = "s", min_points: int = MIN_POINTS) -> np.ndarray:
-    """Validate image points of shape (..., n, 2): finite, n ≥ ``min_points``."""
-    arr = np.asarray(s, dtype=float)
+    """Validate image points of shape (..., n, 2): real, finite, n ≥ ``min_points``."""
+    arr = as_real(s, name)
     if arr.ndim < 2 or arr.shape[-1] != 2:
         raise ShapeMismatchError(f"{name} must have shape (n, 2) (or (..., n, 2)), got {arr.shape}")
     if arr.shape[-2] < min_points:
@@ -36,8 +68,8 @@ def as_points(s: np.ndarray, name: str = "s", min_points: int = MIN_POINTS) -> n
 
 
 def as_depths(z: np.ndarray, n: int, name: str = "z") -> np.ndarray:
-    """Validate depths of shape (..., n): finite and > 0."""
-    arr = np.asarray(z, dtype=float)
+    """Validate depths of shape (..., n): real, finite and > 0."""
+    arr = as_real(z, name)
     if arr.ndim < 1 or arr.shape[-1] != n:
         raise ShapeMismatchError(
             f"{name} must have {n} depths (one per point), got shape {arr.shape}"
@@ -122,7 +154,45 @@ def interaction_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
     the two broadcast. Rows are ordered (x_1, y_1, x_2, y_2, …); v = (ν, ω) in the optical frame.
     """
     s = as_points(s)
-    return interaction_matrix_unchecked(s, as_depths(z, s.shape[-2]))
+    z = as_depths(z, s.shape[-2])
+    try:
+        np.broadcast_shapes(s.shape[:-1], z.shape)
+    except ValueError:
+        raise ShapeMismatchError(
+            f"batch axes of s {s.shape} and z {z.shape} do not broadcast"
+        ) from None
+    return interaction_matrix_unchecked(s, z)
+
+
+def checked_pseudo_inverse(s: np.ndarray, z: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+    """L(z, s)⁺ of validated s, z, with the cause named when L is rank deficient: collinear or
+    coincident points (DegenerateLayoutError), or magnitudes that make a fine layout
+    ill-conditioned (IllConditionedError: pixels given as normalized coordinates, depths in
+    other units than the layout)."""
+    try:
+        return pseudo_inverse(interaction_matrix_unchecked(s, z), rcond)
+    except DegenerateLayoutError as exc:
+        raise diagnose_rank(s, z, exc) from None
+
+
+def diagnose_rank(s: np.ndarray, z: np.ndarray, exc: Exception) -> InvalidInputError:
+    """Why L(z, s) is rank deficient: the layout itself, or its magnitudes (see above)."""
+    big = float(np.max(np.abs(s)))
+    if big > 1e3:
+        return IllConditionedError(
+            f"normalized image coordinates reach |s| = {big:.3g} (a ray at "
+            f"{np.degrees(np.arctan(big)):.4f}° off the optical axis): L is ill-conditioned; "
+            "pixels where normalized coordinates are expected? (m = K⁻¹p)"
+        )
+    try:
+        pseudo_inverse(interaction_matrix_unchecked(s, np.ones(s.shape[:-1])))
+    except DegenerateLayoutError:
+        return exc if isinstance(exc, InvalidInputError) else DegenerateLayoutError(str(exc))
+    return IllConditionedError(
+        f"the depths (Z from {float(np.min(z)):.3g} to {float(np.max(z)):.3g}) make L "
+        "ill-conditioned although the points are not collinear: depths far from the scale of "
+        "the layout (metres with normalized coordinates?)"
+    )
 
 
 def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
@@ -131,9 +201,13 @@ def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     Raises DegenerateLayoutError when L is rank deficient (σ_min/σ_max < ``rcond``): three
     collinear points, or all points at one image location, give such an L.
     """
-    from controllers.errors import DegenerateLayoutError
-
-    L = np.asarray(L, dtype=float)
+    L = as_real(L, "L")
+    if L.ndim < 2 or L.shape[-1] == 0 or L.shape[-2] < L.shape[-1]:
+        raise ShapeMismatchError(f"L must be (..., 2n, 6) with 2n ≥ 6, got shape {L.shape}")
+    if not np.all(np.isfinite(L)):
+        raise NonFiniteError("L holds NaN or inf")
+    if not (isinstance(rcond, numbers.Real) and 0 < rcond < 1):
+        raise InvalidInputError(f"rcond must be a number in (0, 1), got {rcond!r}")
     U, sv, Vt = np.linalg.svd(L, full_matrices=False)
     ratio = sv[..., -1] / sv[..., 0]
     if np.any(~(ratio > rcond)):
@@ -157,9 +231,9 @@ def least_squares(L: np.ndarray, r: np.ndarray, rcond: float = 1e-10) -> np.ndar
 
     Raises DegenerateLayoutError like :func:`pseudo_inverse` when L is rank deficient: the
     Cholesky factor's diagonal ratio estimates σ_min/σ_max of L and must exceed ``rcond``.
+    Unchecked (the servo loop's hot path): L and r must be finite real arrays of matching
+    shapes; :func:`pseudo_inverse` is the checked equivalent.
     """
-    from controllers.errors import DegenerateLayoutError
-
     if L.ndim == 2:  # one system: the common case of the servo loop, scalars where cheaper
         Lt = L.T
         M = Lt @ L

@@ -13,9 +13,21 @@ import numpy as np
 from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
 
 
+def _array(x, name: str, shape: tuple | None = None) -> np.ndarray:
+    """x as a finite real float array (of ``shape`` if given), else a project error."""
+    from controllers.interaction import as_real
+
+    a = as_real(x, name)
+    if shape is not None and a.shape != shape:
+        raise ShapeMismatchError(f"{name} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    return a
+
+
 def skew(w: np.ndarray) -> np.ndarray:
     """[w]× (3×3) so that [w]× x = w × x."""
-    x, y, z = np.asarray(w, dtype=float)
+    x, y, z = _array(w, "w", (3,))
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
@@ -25,7 +37,10 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     R = I + a[ω]× + b[ω]×², t = (I + b[ω]× + c[ω]×²) ν with a = sin θ/θ, b = (1 − cos θ)/θ²,
     c = (θ − sin θ)/θ³ (series near θ = 0); written with scalars (it runs every servo step).
     """
-    xi = np.asarray(xi, dtype=float)
+    try:
+        xi = np.asarray(xi, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"a twist must be 6 real numbers, got {xi!r}") from None
     if xi.shape != (6,):
         raise ShapeMismatchError(f"a twist has shape (6,), got {xi.shape}")
     vx, vy, vz, wx, wy, wz = xi.tolist()
@@ -51,9 +66,7 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
 
 def so3_log(R: np.ndarray) -> np.ndarray:
     """θu (3,) with R = exp([θu]×), θ ∈ [0, π] (robust near 0 and π)."""
-    R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3):
-        raise ShapeMismatchError(f"a rotation is 3×3, got {R.shape}")
+    R = _array(R, "R", (3, 3))
     cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
     th = float(np.arccos(cos))
     axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
@@ -72,7 +85,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
 
 def pose_error(T_w_a: np.ndarray, T_w_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(t, θu) of T_a_b = T_w_a⁻¹ T_w_b: the pose of b in a (translation in m, θu in rad)."""
-    T_w_a, T_w_b = np.asarray(T_w_a, float), np.asarray(T_w_b, float)
+    T_w_a, T_w_b = _array(T_w_a, "T_w_a", (4, 4)), _array(T_w_b, "T_w_b", (4, 4))
     R = T_w_a[:3, :3].T @ T_w_b[:3, :3]
     t = T_w_a[:3, :3].T @ (T_w_b[:3, 3] - T_w_a[:3, 3])
     return t, so3_log(R)
@@ -83,8 +96,13 @@ def rotation_angle(R: np.ndarray) -> np.ndarray | float:
     The one rotation-angle function of the project (a float for a single 3×3)."""
     R = np.asarray(R, dtype=float)
     if R.ndim == 2:
-        c = 0.5 * (float(R[0, 0]) + float(R[1, 1]) + float(R[2, 2]) - 1.0)
+        try:
+            c = 0.5 * (float(R[0, 0]) + float(R[1, 1]) + float(R[2, 2]) - 1.0)
+        except IndexError:
+            raise ShapeMismatchError(f"a rotation is 3×3, got {R.shape}") from None
         return math.acos(min(1.0, max(-1.0, c)))
+    if R.shape[-2:] != (3, 3):
+        raise ShapeMismatchError(f"rotations are (..., 3, 3), got {R.shape}")
     c = np.clip(0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0), -1.0, 1.0)
     return np.arccos(c)
 
@@ -108,13 +126,16 @@ def offset_pose(T_world_a: np.ndarray, translation: np.ndarray, theta_u: np.ndar
 
 def transform_points(T_a_b: np.ndarray, X_b: np.ndarray) -> np.ndarray:
     """Points (..., 3) expressed in b → expressed in a."""
-    T = np.asarray(T_a_b, float)
-    return np.asarray(X_b, float) @ T[:3, :3].T + T[:3, 3]
+    T = _array(T_a_b, "T_a_b", (4, 4))
+    X = _array(X_b, "X_b")
+    if X.ndim < 1 or X.shape[-1] != 3:
+        raise ShapeMismatchError(f"points must have shape (..., 3), got {X.shape}")
+    return X @ T[:3, :3].T + T[:3, 3]
 
 
 def invert(T_a_b: np.ndarray) -> np.ndarray:
     """T_b_a = T_a_b⁻¹ (4×4)."""
-    T = np.asarray(T_a_b, float)
+    T = _array(T_a_b, "T_a_b", (4, 4))
     out = np.eye(4)
     out[:3, :3] = T[:3, :3].T
     out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
@@ -124,14 +145,14 @@ def invert(T_a_b: np.ndarray) -> np.ndarray:
 def make_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     """T (4×4) from a 3×3 rotation and a translation (3,)."""
     T = np.eye(4)
-    T[:3, :3] = np.asarray(R, dtype=float)
-    T[:3, 3] = np.asarray(p, dtype=float)
+    T[:3, :3] = _array(R, "R", (3, 3))
+    T[:3, 3] = _array(p, "p", (3,))
     return T
 
 
 def as_transform(T: np.ndarray, name: str = "T") -> np.ndarray:
     """Validate a 4×4 rigid transform (proper rotation, last row 0 0 0 1); return a copy."""
-    T = np.array(T, dtype=float)
+    T = np.array(_array(T, name))
     if T.shape != (4, 4):
         raise ShapeMismatchError(f"{name} must be a 4x4 homogeneous transform, got {T.shape}")
     if not np.all(np.isfinite(T)):
@@ -146,7 +167,9 @@ def as_transform(T: np.ndarray, name: str = "T") -> np.ndarray:
 
 def so3_log_batch(R: np.ndarray) -> np.ndarray:
     """θu (..., 3) of rotations R (..., 3, 3); so3_log for the few near θ = π."""
-    R = np.asarray(R, dtype=float)
+    R = _array(R, "R")
+    if R.ndim < 2 or R.shape[-2:] != (3, 3):
+        raise ShapeMismatchError(f"rotations are (..., 3, 3), got {R.shape}")
     cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     th = np.arccos(cos)
     a = 0.5 * np.stack(
@@ -168,7 +191,9 @@ def so3_log_batch(R: np.ndarray) -> np.ndarray:
 
 def se3_exp_batch(xi: np.ndarray) -> np.ndarray:
     """exp(ξ^) (B, 4, 4) of twists ξ = (ν, ω) (B, 6): se3_exp, vectorized."""
-    xi = np.asarray(xi, dtype=float)
+    xi = _array(xi, "xi")
+    if xi.ndim != 2 or xi.shape[1] != 6:
+        raise ShapeMismatchError(f"twists are (B, 6), got {xi.shape}")
     v, w = xi[:, :3], xi[:, 3:]
     th = np.linalg.norm(w, axis=1)
     small = th < 1e-8

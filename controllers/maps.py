@@ -11,42 +11,67 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.camera import pixels_to_normalized
+from controllers.camera import as_intrinsics_matrix, pixels_to_normalized
 from controllers.depth import planar_depths, plane_normal
-from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
+from controllers.errors import (
+    InvalidInputError,
+    NonFiniteError,
+    NonPositiveDepthError,
+    ShapeMismatchError,
+)
 from controllers.interaction import (
     A_matrix,
     as_depths,
+    as_index,
     as_points,
-    interaction_matrix,
-    pseudo_inverse,
+    as_real,
+    checked_pseudo_inverse,
 )
-from controllers.stability import closed_loop_eigenvalues, q11_matrix, routh_hurwitz_stable
+from controllers.stability import (
+    _check_ratios,
+    _q11,
+    closed_loop_eigenvalues,
+    routh_hurwitz_stable,
+)
 
 STABLE, UNSTABLE, DISCARDED = 0, 1, 2
+
+
+def _positive_number(v, name: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+        raise InvalidInputError(f"{name} must be a number, got {v!r}")
+    if not (np.isfinite(v) and v > 0):
+        raise InvalidInputError(f"{name} must be finite and > 0, got {v}")
+    return float(v)
+
+
+def _grid(values, name: str) -> np.ndarray:
+    g = as_real(values, name)
+    if g.ndim != 1 or g.size == 0:
+        raise ShapeMismatchError(f"{name} must be a non-empty 1-D grid (radians), got {g.shape}")
+    if not np.all(np.isfinite(g)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    return g
 
 
 def _setup(pixels, K, n, d, theta_hat, phi_hat):
     p = as_points(pixels, "pixels")
     if p.ndim != 2:
         raise ShapeMismatchError(f"pixels must be (n, 2), got {p.shape}")
-    K = np.asarray(K, dtype=float)
-    if K.shape != (3, 3):
-        raise ShapeMismatchError(f"K must be 3×3, got {K.shape}")
-    s = pixels_to_normalized(p, K)
-    n = np.asarray(n, dtype=float)
+    s = pixels_to_normalized(p, as_intrinsics_matrix(K))
+    n = as_real(n, "n")
     if n.shape != (3,) or not abs(np.linalg.norm(n) - 1.0) < 1e-3:
         raise InvalidInputError(f"n must be a unit 3-vector, got {n}")
     n = n / np.linalg.norm(n)
-    if not (np.isfinite(d) and d > 0):
-        raise InvalidInputError(f"plane distance d must be finite and > 0, got {d}")
+    d = _positive_number(d, "plane distance d")
     z = planar_depths(s, n, d)
     if np.any(~(z > 0)):
         raise NonPositiveDepthError(f"the true plane puts points behind the camera: Z = {z}")
-    th = np.asarray(theta_hat, dtype=float)
-    ph = np.asarray(phi_hat, dtype=float)
-    if th.ndim != 1 or ph.ndim != 1 or th.size == 0 or ph.size == 0:
-        raise ShapeMismatchError("theta_hat and phi_hat must be non-empty 1-D grids (radians)")
+    _check_ratios(z, z)
+    # the layout itself must give a full-rank L (as the per-cell reference requires):
+    # collinear, coincident or ill-conditioned layouts are refused, not mapped
+    checked_pseudo_inverse(s, z / np.median(z))
+    th, ph = _grid(theta_hat, "theta_hat"), _grid(phi_hat, "phi_hat")
     normals = plane_normal(th[:, None], ph[None, :])  # (T, P, 3)
     return s, z, normals
 
@@ -61,9 +86,7 @@ def planar_stability_map(pixels, K, n, d, theta_hat, phi_hat, d_hat=None) -> np.
     closed form of :func:`planar_q11_terms` (no loop over cells, no 6×6 solve).
     """
     s, z, normals = _setup(pixels, K, n, d, theta_hat, phi_hat)
-    d_hat = d if d_hat is None else float(d_hat)
-    if not (np.isfinite(d_hat) and d_hat > 0):
-        raise InvalidInputError(f"d_hat must be finite and > 0, got {d_hat}")
+    d_hat = float(d) if d_hat is None else _positive_number(d_hat, "d_hat")
     nh = normals.reshape(-1, 3)
     m = np.c_[s, np.ones(len(s))]
     coef = _planar_coefficients(s, z, d_hat)
@@ -188,6 +211,8 @@ def planar_stability_map_loop(pixels, K, n, d, theta_hat, phi_hat) -> np.ndarray
 def map_fractions(grid: np.ndarray) -> dict[str, float]:
     """Fractions of stable / unstable / discarded cells."""
     g = np.asarray(grid)
+    if g.size == 0:
+        raise ShapeMismatchError("map_fractions needs a non-empty grid")
     return {
         "stable": float(np.mean(g == STABLE)),
         "unstable": float(np.mean(g == UNSTABLE)),
@@ -197,9 +222,11 @@ def map_fractions(grid: np.ndarray) -> dict[str, float]:
 
 def cell_of(theta_hat, phi_hat, theta: float, phi: float) -> tuple[int, int]:
     """Index of the grid cell nearest (θ, φ)."""
-    return int(np.argmin(np.abs(np.asarray(theta_hat) - theta))), int(
-        np.argmin(np.abs(np.asarray(phi_hat) - phi))
-    )
+    th, ph = _grid(theta_hat, "theta_hat"), _grid(phi_hat, "phi_hat")
+    t, p = as_real(theta, "theta"), as_real(phi, "phi")
+    if t.shape != () or p.shape != () or not (np.isfinite(t) and np.isfinite(p)):
+        raise InvalidInputError(f"theta and phi must be finite numbers, got {theta!r}, {phi!r}")
+    return int(np.argmin(np.abs(th - t))), int(np.argmin(np.abs(ph - p)))
 
 
 def delta_region_exact(s_star, z_hat, j: int, deltas: np.ndarray) -> np.ndarray:
@@ -209,20 +236,35 @@ def delta_region_exact(s_star, z_hat, j: int, deltas: np.ndarray) -> np.ndarray:
     ψ_i = 1 + δ_i, ψ_j = 1; Γ ∝ diag(ψ) so the true depths are Z_i = Ẑ_i/ψ_i (up to scale).
     """
     s = as_points(s_star, "s_star")
+    if s.ndim != 2:
+        raise ShapeMismatchError(f"s_star must be one layout (n, 2), got {s.shape}")
     n = s.shape[0]
-    zh = np.asarray(z_hat, dtype=float)
-    dl = np.asarray(deltas, dtype=float)
-    if dl.shape[-1] != n - 1:
-        raise ShapeMismatchError(f"deltas must have n − 1 = {n - 1} components, got {dl.shape}")
+    zh = as_depths(z_hat, n, "z_hat")
+    if zh.ndim != 1:
+        raise ShapeMismatchError(f"z_hat must be (n,), got {zh.shape}")
+    _check_ratios(zh, zh)
+    j = as_index(j, n, "reference point j")
+    dl = _deltas(deltas, n)
     psi = np.insert(1.0 + dl, j, 1.0, axis=-1)
     ok = np.all(psi > 0, axis=-1)
     out = np.zeros(psi.shape[:-1], dtype=bool)
     if ok.any():
         z = zh / psi[ok]
         # Q11 = −Â^\\ A(z, s): batch over the true depths with ẑ fixed
-        F = q11_matrix(s, z, np.broadcast_to(zh, z.shape))
+        with np.errstate(over="ignore", divide="ignore"):
+            z = np.minimum(z, 1e300)  # ψ → 0⁺: a point at (practically) infinite true depth
+        F = _q11(s, z, np.broadcast_to(zh, z.shape))
         out[ok] = routh_hurwitz_stable(F)
     return out
+
+
+def _deltas(deltas, n: int) -> np.ndarray:
+    dl = as_real(deltas, "deltas")
+    if dl.ndim < 1 or dl.shape[-1] != n - 1:
+        raise ShapeMismatchError(f"deltas must have n − 1 = {n - 1} components, got {dl.shape}")
+    if not np.all(np.isfinite(dl)):
+        raise NonFiniteError("deltas hold NaN or inf")
+    return dl
 
 
 def sufficient_blocks(s_star, z_hat) -> np.ndarray:
@@ -236,8 +278,10 @@ def sufficient_blocks(s_star, z_hat) -> np.ndarray:
     zh = as_depths(z_hat, n, "z_hat")
     if zh.ndim != 1:
         raise ShapeMismatchError(f"z_hat must be (n,), got {zh.shape}")
+    _check_ratios(zh, zh)
+    zh = zh / np.median(zh)  # P_i is invariant under a common depth unit
     Ai = A_matrix(s, zh).reshape(n, 2, 3)
-    Aip = pseudo_inverse(interaction_matrix(s, zh))[:3].reshape(3, n, 2).transpose(1, 0, 2)
+    Aip = checked_pseudo_inverse(s, zh)[:3].reshape(3, n, 2).transpose(1, 0, 2)
     return Aip @ Ai
 
 
@@ -250,11 +294,10 @@ def delta_region_linear(s_star, z_hat, j: int, deltas: np.ndarray, physical: boo
     Bauer–Fike polygon Σ μ_i|δ_i| < 1 of eq. 11 is inside that unrestricted region)."""
     P = sufficient_blocks(s_star, z_hat)
     n = P.shape[0]
-    if not 0 <= j < n:
-        raise InvalidInputError(f"reference point j must be in [0, {n}), got {j}")
-    dl = np.asarray(deltas, dtype=float)
-    if dl.shape[-1] != n - 1:
-        raise ShapeMismatchError(f"deltas must have n − 1 = {n - 1} components, got {dl.shape}")
+    j = as_index(j, n, "reference point j")
+    dl = _deltas(deltas, n)
+    if not isinstance(physical, bool | np.bool_):
+        raise InvalidInputError(f"physical must be True or False, got {physical!r}")
     Po = np.delete(P, j, axis=0)
     F = -np.eye(3) - np.einsum("...i,ikl->...kl", dl, Po)
     out = routh_hurwitz_stable(F)

@@ -26,21 +26,60 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.arrays import readonly
-from controllers.camera import pixels_to_normalized
-from controllers.errors import InvalidInputError, ShapeMismatchError
+from controllers.camera import as_intrinsics_matrix, pixels_to_normalized
+from controllers.errors import (
+    IllConditionedError,
+    InvalidInputError,
+    NonFiniteError,
+    ShapeMismatchError,
+)
 from controllers.interaction import (
     A_matrix,
     as_depths,
+    as_index,
     as_points,
-    interaction_matrix,
-    pseudo_inverse,
+    as_real,
+    checked_pseudo_inverse,
+    interaction_matrix_unchecked,
 )
+
+#: ẑ/z ratios γ_i are refused outside [1/GAMMA_RANGE, GAMMA_RANGE]: the eigenvalues of Q ∝ γ
+#: would then sit below what a 6×6 eigen-decomposition resolves in double precision.
+GAMMA_RANGE = 1e8
 
 
 def _inputs(s_star, z, z_hat):
     s = as_points(s_star, "s_star")
     n = s.shape[-2]
-    return s, as_depths(z, n, "z"), as_depths(z_hat, n, "z_hat")
+    z, z_hat = as_depths(z, n, "z"), as_depths(z_hat, n, "z_hat")
+    _check_ratios(z, z_hat)
+    return s, z, z_hat
+
+
+def _check_ratios(z, z_hat) -> None:
+    """Refuse ẑ/z ratios the analysis cannot resolve, and subnormal or huge depths."""
+    tiny, huge = np.finfo(float).tiny, 1.0 / np.finfo(float).tiny
+    for name, a in (("z", z), ("z_hat", z_hat)):
+        if np.any(a < tiny) or np.any(a > huge):
+            raise IllConditionedError(
+                f"{name} spans {float(np.min(a)):.3g} to {float(np.max(a)):.3g}: outside the "
+                "normal range of double precision (check the units)"
+            )
+    with np.errstate(over="ignore", under="ignore"):
+        g = z_hat / z
+    if np.any(~(g >= 1.0 / GAMMA_RANGE)) or np.any(~(g <= GAMMA_RANGE)):
+        raise IllConditionedError(
+            f"ẑ/z ratios γ from {float(np.min(g)):.3g} to {float(np.max(g)):.3g} are outside "
+            f"[1e-8, 1e8]: the eigenvalues of Q cannot be resolved in double precision "
+            "(z and ẑ in different units?)"
+        )
+
+
+def _scale(z_hat) -> np.ndarray:
+    """The common depth unit c (..., 1) of a layout: the median of ẑ. Q11, μ and eig(Q) are
+    invariant when z and ẑ are divided by the same c (L = [A B] becomes [cA B], a similarity
+    of Q), so the analysis runs on depths of order 1 whatever the units."""
+    return np.median(z_hat, axis=-1, keepdims=True)
 
 
 def _with_intrinsics(s_star, K, K_hat):
@@ -50,10 +89,8 @@ def _with_intrinsics(s_star, K, K_hat):
             raise InvalidInputError("K_hat given without K: pass the true K as well")
         s = as_points(s_star, "s_star")
         return s, s, None
-    K = np.asarray(K, dtype=float)
-    K_hat = K if K_hat is None else np.asarray(K_hat, dtype=float)
-    if K.shape != (3, 3) or K_hat.shape != (3, 3):
-        raise ShapeMismatchError(f"K and K_hat must be 3×3, got {K.shape} and {K_hat.shape}")
+    K = as_intrinsics_matrix(K, "K")
+    K_hat = K if K_hat is None else as_intrinsics_matrix(K_hat, "K_hat")
     p = as_points(s_star, "s_star (pixels)")
     s = pixels_to_normalized(p, K)
     s_hat = pixels_to_normalized(p, K_hat)
@@ -67,16 +104,35 @@ def closed_loop_matrix(s_star, z, z_hat, K=None, K_hat=None) -> np.ndarray:
     H is the block-diagonal (2n×2n) matrix of the 2×2 block of K̂⁻¹K (ŝ̇ = H ṡ). Batched over
     leading axes of ``z_hat``. Raises DegenerateLayoutError if L̂ is rank deficient.
     """
+    Q, c = _scaled_closed_loop(s_star, z, z_hat, K, K_hat)
+    Q = Q.copy()
+    Q[..., :3, 3:] *= c[..., None]  # undo the unit change: Q = T Q' T⁻¹, T = diag(cI, I)
+    Q[..., 3:, :3] /= c[..., None]
+    return Q
+
+
+def _scaled_closed_loop(s_star, z, z_hat, K=None, K_hat=None):
+    """(Q', c): Q for the depths divided by c = median ẑ (same eigenvalues, see _scale)."""
     s, s_hat, H = _with_intrinsics(s_star, K, K_hat)
     n = s.shape[-2]
     z = as_depths(z, n, "z")
     z_hat = as_depths(z_hat, n, "z_hat")
-    L = interaction_matrix(s, z)
-    L_hat = interaction_matrix(s_hat, z_hat)
+    _check_ratios(z, z_hat)
+    try:
+        np.broadcast_shapes(s.shape[:-1], z.shape, z_hat.shape)
+    except ValueError:
+        raise ShapeMismatchError(
+            f"batch axes of s_star {s.shape}, z {z.shape} and z_hat {z_hat.shape} do not "
+            "broadcast"
+        ) from None
+    c = _scale(z_hat)
+    zs, zhs = z / c, z_hat / c
+    L = interaction_matrix_unchecked(s, zs)
+    L_hat_pinv = checked_pseudo_inverse(s_hat, zhs)
     if H is not None:
         L = (L.reshape(*L.shape[:-2], n, 2, 6).swapaxes(-1, -2) @ H.T).swapaxes(-1, -2)
         L = L.reshape(*L.shape[:-3], 2 * n, 6)
-    return -pseudo_inverse(L_hat) @ L
+    return -L_hat_pinv @ L, c
 
 
 def closed_loop_eigenvalues(s_star, z, z_hat, K=None, K_hat=None) -> np.ndarray:
@@ -86,7 +142,7 @@ def closed_loop_eigenvalues(s_star, z, z_hat, K=None, K_hat=None) -> np.ndarray:
     (n,) true and assumed depths at the desired pose; ``K_hat``: estimated intrinsics
     (defaults to ``K``). Stable iff all real parts are < 0.
     """
-    eig = np.linalg.eigvals(closed_loop_matrix(s_star, z, z_hat, K, K_hat))
+    eig = np.linalg.eigvals(_scaled_closed_loop(s_star, z, z_hat, K, K_hat)[0])
     order = np.argsort(-eig.real, axis=-1, kind="stable")
     return np.take_along_axis(eig, order, axis=-1)
 
@@ -98,8 +154,14 @@ def q11_matrix(s_star, z, z_hat) -> np.ndarray:
     Q11 = −Â^\\ A(z, s*).
     """
     s, z, z_hat = _inputs(s_star, z, z_hat)
-    A_hat_pinv = pseudo_inverse(interaction_matrix(s, z_hat))[..., :3, :]
-    return -A_hat_pinv @ A_matrix(s, z)
+    return _q11(s, z, z_hat)
+
+
+def _q11(s, z, z_hat):
+    """Q11 of validated inputs, on depths of order 1 (Q11 is invariant, see _scale)."""
+    c = _scale(z_hat)
+    A_hat_pinv = checked_pseudo_inverse(s, z_hat / c)[..., :3, :]
+    return -A_hat_pinv @ A_matrix(s, z / c)
 
 
 def routh_hurwitz_stable(F: np.ndarray) -> np.ndarray:
@@ -108,11 +170,17 @@ def routh_hurwitz_stable(F: np.ndarray) -> np.ndarray:
     The characteristic polynomial λ³ − tr(F)λ² + ½(tr(F)² − tr(F²))λ − det(F) has all roots
     in the open left half-plane iff
         tr(F) < 0,  tr(F²) − tr(F)² < 0,  det(F) < 0,  tr(F)(tr(F)² − tr(F²)) − 2 det(F) < 0.
-    Returns a bool array (True: asymptotically stable). No eigen-decomposition.
+    Returns a bool array (True: asymptotically stable). No eigen-decomposition. F is divided
+    by its largest entry first (a positive factor moves no root across the imaginary axis), so
+    F of any magnitude gets the right verdict; NaN or inf in F is a NonFiniteError.
     """
-    F = np.asarray(F, dtype=float)
-    if F.shape[-2:] != (3, 3):
+    F = as_real(F, "F")
+    if F.ndim < 2 or F.shape[-2:] != (3, 3):
         raise ShapeMismatchError(f"F must be 3×3 (or (..., 3, 3)), got {F.shape}")
+    if not np.all(np.isfinite(F)):
+        raise NonFiniteError("F holds NaN or inf: no stability verdict")
+    scale = np.max(np.abs(F), axis=(-2, -1), keepdims=True)
+    F = F / np.where(scale > 0, scale, 1.0)
     tr = np.trace(F, axis1=-2, axis2=-1)
     tr2 = np.einsum("...ij,...ji->...", F, F)
     det = np.linalg.det(F)
@@ -170,8 +238,10 @@ def sufficient_mu(s_star, z_hat) -> np.ndarray:
     s = as_points(s_star, "s_star")
     n = s.shape[-2]
     z_hat = as_depths(z_hat, n, "z_hat")
+    _check_ratios(z_hat, z_hat)
+    z_hat = z_hat / _scale(z_hat)  # μ is invariant under a common depth unit
     A_hat = A_matrix(s, z_hat)
-    A_hat_pinv = pseudo_inverse(interaction_matrix(s, z_hat))[..., :3, :]
+    A_hat_pinv = checked_pseudo_inverse(s, z_hat)[..., :3, :]
     Ai = A_hat.reshape(*A_hat.shape[:-2], n, 2, 3)
     Aip = np.moveaxis(A_hat_pinv.reshape(*A_hat_pinv.shape[:-2], 3, n, 2), -2, -3)
     return np.linalg.norm(Aip @ Ai, ord=2, axis=(-2, -1))
@@ -185,14 +255,17 @@ def sufficient_condition(s_star, z, z_hat, j: int | None = None) -> SufficientCo
     Valid for known intrinsics only.
     """
     s, z, z_hat = _inputs(s_star, z, z_hat)
-    if s.ndim != 2:
-        raise ShapeMismatchError("sufficient_condition takes one layout (n, 2); use sufficient_mu")
+    if s.ndim != 2 or z.ndim != 1 or z_hat.ndim != 1:
+        raise ShapeMismatchError(
+            "sufficient_condition takes one layout: s_star (n, 2), z and z_hat (n,); got "
+            f"{s.shape}, {z.shape}, {z_hat.shape} (use sufficient_mu for batches)"
+        )
     n = s.shape[0]
+    if j is not None:
+        j = as_index(j, n, "reference point j")
     mu = sufficient_mu(s, z_hat)
     if j is None:
         j = int(np.argmax(mu))
-    elif not 0 <= j < n:
-        raise InvalidInputError(f"reference point j must be in [0, {n}), got {j}")
     gamma = z_hat / z
     psi = gamma / gamma[j]
     delta = psi - 1.0
@@ -282,9 +355,11 @@ def predict(s_star, z, z_hat, K=None, K_hat=None) -> StabilityVerdict:
     Arguments as in :func:`closed_loop_eigenvalues`. When K̂ ≠ K only the eigenvalues apply.
     """
     eig = closed_loop_eigenvalues(s_star, z, z_hat, K, K_hat)
-    known = K_hat is None or np.allclose(np.asarray(K_hat, float), np.asarray(K, float))
+    if eig.ndim != 1:
+        raise ShapeMismatchError("predict takes one layout: s_star (n, 2), z and z_hat (n,)")
+    known = K_hat is None or np.allclose(as_intrinsics_matrix(K_hat, "K_hat"), K)
     if not known:
         return StabilityVerdict(readonly(eig, dtype=None), None, None, intrinsics_known=False)
-    s = s_star if K is None else pixels_to_normalized(as_points(s_star), np.asarray(K, float))
+    s = s_star if K is None else pixels_to_normalized(as_points(s_star), K)
     rh = bool(routh_hurwitz_stable(q11_matrix(s, z, z_hat)))
     return StabilityVerdict(readonly(eig, dtype=None), rh, sufficient_condition(s, z, z_hat))

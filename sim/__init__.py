@@ -11,19 +11,15 @@
 * :mod:`sim.ik` – a small damped-least-squares IK (for placing things, not for control).
 
 Headless rendering: ``MUJOCO_GL`` defaults to ``egl`` (set here, before MuJoCo is imported by
-any ``sim`` module); a user's own setting wins.
+any ``sim`` module); a user's own setting wins. A bad setting does not break the import
+(:mod:`sim._mujoco`): rendering then raises RenderingUnavailableError naming the problem.
 """
 
 import os
 import sys
 
-if "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ:  # pragma: no cover
-    import warnings
-
-    warnings.warn(
-        "mujoco was imported before sim: its GL backend is already chosen (GLFW, which needs a "
-        "display). Import sim first, or set MUJOCO_GL=egl in the environment.",
-        RuntimeWarning,
-        stacklevel=2,
-    )
-os.environ.setdefault("MUJOCO_GL", "egl")
+if "mujoco" not in sys.modules:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+# else: mujoco was imported before sim and its GL backend is already chosen; setting MUJOCO_GL
+# now would only make later messages name a platform that was never tried. sim._mujoco reads
+# the backend MuJoCo actually chose and rendering says so (sim._mujoco.require_rendering).

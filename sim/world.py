@@ -29,7 +29,7 @@ from controllers.errors import (
     ShapeMismatchError,
 )
 from controllers.lie import invert
-from sim._mujoco import GL_HELP, mujoco
+from sim._mujoco import GL_HELP, mujoco, require_rendering
 from sim.geometry import as_transform, make_transform, transform_points
 from sim.robot_description import ARM_JOINT_NAMES, HAND_LINK
 from sim.scene import (
@@ -79,7 +79,11 @@ class WorldConfig:
                 f"control_period {self.control_period} must be a positive multiple of the "
                 f"timestep {self.timestep}"
             )
-        if self.q_noise_std < 0:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
+            raise ConfigurationError(f"seed must be an integer ≥ 0, got {self.seed!r}")
+        if self.seed < 0:
+            raise ConfigurationError(f"seed must be ≥ 0, got {self.seed}")
+        if not self.q_noise_std >= 0:
             raise ConfigurationError(f"q_noise_std must be >= 0, got {self.q_noise_std}")
 
 
@@ -330,6 +334,7 @@ class World:
 def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
     import os
 
+    require_rendering()  # a bad MUJOCO_GL is told here, when rendering is first needed
     try:
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # GL platform missing / broken: ImportError, RuntimeError, ...
