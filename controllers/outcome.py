@@ -54,6 +54,7 @@ class Outcome(enum.Enum):
     LAW_UNDEFINED = "law_undefined"  # the law could not be evaluated: L̂ rank deficient, ẑ ≤ 0
     INTERRUPTED = "interrupted"  # stopped from outside (Ctrl-C, SIGTERM, SIGHUP)
     ERROR = "error"  # a project error stopped the run (message in the result)
+    NOT_CERTIFIED = "not_certified"  # certify-then-servo: the depth estimate was not certified
 
 
 @dataclass(frozen=True)

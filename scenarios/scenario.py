@@ -76,6 +76,10 @@ class Scenario:
     hold_convergence: bool = False
     rendered_tolerance: tuple[float, float, float, float] = (0.5, 1e-3, math.radians(0.05), 1e-4)
     integrator: str = "exp"
+    #: certify-then-servo (scenarios/certify.py): explore, estimate and certify ẑ first (None: no)
+    estimation: object = None
+    #: faults injected at the sensor and the rig (controllers.sensors.FaultConfig; None: none)
+    faults: object = None
 
     def __post_init__(self) -> None:
         if not self.name or not all(c.isalnum() or c in "_-." for c in self.name):

@@ -26,6 +26,9 @@ Top level: ``name`` (required; the output file stem), ``description``, ``world``
 * ``[law]`` interaction = desired | current | mean, gain = λ (1/s) or {lambda_0, lambda_inf,
   slope}, max_linear_m_s, max_angular_rad_s (``inf``: no saturation);
 * ``[sensor]`` noise_px; ``[intrinsics]`` factors = [fx, fy, cx, cy] (K̂ = K × factors);
+* ``[faults]`` drop_rate, occlusion_rate, occlusion_frames, latency_frames (0 | 1),
+  outlier_rate, outlier_px, joint_velocity_limit_rad_s (Panda only): faults injected at the
+  sensor and the rig (:class:`controllers.sensors.FaultConfig`; rates per frame in [0, 1]);
 * ``[criteria]`` feature_tol_px, translation_tol_m, rotation_tol_deg, dwell, twist_dead,
   divergence_factor, divergence_floor_px, max_translation_m, min_depth_m, hold_to_end and
   rendered_tolerance = {feature_tol_px, translation_tol_m, rotation_tol_deg, twist_dead}
@@ -73,6 +76,8 @@ _SECTIONS = (
     "sensor",
     "intrinsics",
     "criteria",
+    "estimation",
+    "faults",
 )
 _TOP_KEYS = (
     "name",
@@ -295,6 +300,8 @@ def scenario_from_dict(data: dict, source: str) -> Scenario:
         **_start(top.table("start", ("translation_mm", "rotation_deg"))),
         **_sensor(top),
         **_criteria(criteria_t),
+        **_estimation(top),
+        **_faults(top, fields.get("world", _default("world"))),
     )
     try:
         scn = Scenario(**fields)
@@ -529,6 +536,47 @@ def _sensor(top: _Table) -> dict:
     return out
 
 
+_FAULT_KEYS = (
+    "drop_rate",
+    "occlusion_rate",
+    "occlusion_frames",
+    "latency_frames",
+    "outlier_rate",
+    "outlier_px",
+    "joint_velocity_limit_rad_s",
+)
+
+
+def _faults(top: _Table, world: str) -> dict:
+    """[faults]: faults injected at the sensor and the rig (controllers.sensors.FaultConfig)."""
+    if not top.has("faults"):
+        return {}
+    from controllers.sensors import FaultConfig
+
+    t = top.table("faults", _FAULT_KEYS)
+    rate = "a number in [0, 1] (per frame)"
+    kw = {
+        key: t.number(key, ok=lambda v: 0 <= v <= 1, expected=rate)
+        for key in ("drop_rate", "occlusion_rate", "outlier_rate")
+        if t.has(key)
+    }
+    if t.has("occlusion_frames"):
+        kw["occlusion_frames"] = t.take(
+            "occlusion_frames", lambda v: _integer(v, 1), "an integer ≥ 1 (frames)"
+        )
+    if t.has("latency_frames"):
+        kw["latency_frames"] = t.take("latency_frames", lambda v: _integer(v, 0, 1), "0 or 1")
+    if t.has("outlier_px"):
+        kw["outlier_px"] = t.number("outlier_px", ok=_positive, expected="a number > 0 (px)")
+    if t.has("joint_velocity_limit_rad_s"):
+        if world != "panda":
+            raise t.error("joint_velocity_limit_rad_s", 'world = "panda" (a joint drive)')
+        kw["joint_velocity_limit"] = t.number(
+            "joint_velocity_limit_rad_s", ok=_positive, expected="a number > 0 (rad/s)"
+        )
+    return {"faults": _build(t, lambda: FaultConfig(**kw))}
+
+
 def _criteria(t: _Table) -> dict:
     kw = {}
     for key, (name, convert, ok, expected) in _CRITERIA.items():
@@ -553,6 +601,39 @@ def _criteria(t: _Table) -> dict:
                 )
         out["rendered_tolerance"] = tuple(values)
     return out
+
+
+_ESTIMATION_KEYS = (
+    "method",
+    "max_motion_mm",
+    "speed_mm_s",
+    "check_every",
+    "min_views",
+    "alpha",
+    "image_margin_px",
+)
+
+
+def _estimation(top: _Table) -> dict:
+    """[estimation]: certify-then-servo (scenarios/certify.py); absent: no estimation."""
+    if not top.has("estimation"):
+        return {}
+    from controllers.estimation import METHODS, ExplorationPlan
+
+    t = top.table("estimation", _ESTIMATION_KEYS)
+    d = ExplorationPlan()
+    mm = "a number > 0 (mm)"
+    plan = dict(
+        method=t.choice("method", METHODS, d.method),
+        max_motion_m=t.number("max_motion_mm", 1e3 * d.max_motion_m, _positive, mm) / 1e3,
+        speed_m_s=t.number("speed_mm_s", 1e3 * d.speed_m_s, _positive, "a number > 0 (mm/s)")
+        / 1e3,
+        check_every=t.take("check_every", lambda v: _integer(v, 1), "an integer ≥ 1", 5),
+        min_views=t.take("min_views", lambda v: _integer(v, 2), "an integer ≥ 2", 5),
+        alpha=t.number("alpha", d.alpha, lambda v: 0 < v < 1, "a number in (0, 1)"),
+        image_margin_px=t.number("image_margin_px", d.image_margin_px, _positive, "a number > 0"),
+    )
+    return {"estimation": _build(t, lambda: ExplorationPlan(**plan))}
 
 
 def _check_at_goal(scn: Scenario, source: str) -> None:
