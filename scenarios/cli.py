@@ -26,25 +26,68 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse, but a bad command line is one line on stderr (no usage dump), exit 2."""
 
     def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} (see --help)\n")
+
+
+# --- argument types: every script's values are checked at parsing, one line on error --------
+def _typed(convert: Callable, ok: Callable, expected: str) -> Callable[[str], object]:
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return value
+
+    parse.__name__ = expected  # argparse names the type in its messages
+    return parse
+
+
+#: argparse types: an integer ≥ 1 / ≥ 0, a finite number > 0 / ≥ 0, a fraction in [0, 1)
+positive_int = _typed(int, lambda v: v >= 1, "an integer ≥ 1")
+nonnegative_int = _typed(int, lambda v: v >= 0, "an integer ≥ 0")
+positive_float = _typed(float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
+nonnegative_float = _typed(float, lambda v: math.isfinite(v) and v >= 0, "a finite number ≥ 0")
+unit_fraction = _typed(float, lambda v: 0 <= v < 1, "a number in [0, 1)")
+finite_float = _typed(float, math.isfinite, "a finite number")
+
+
+def out_dir(text: str) -> Path:
+    """argparse type of ``--out``: a non-empty path to a folder that exists or can be made and
+    is writable (so a run never finds out at its end that it cannot write)."""
+    if not str(text).strip():
+        raise argparse.ArgumentTypeError("--out must name a folder, got an empty path")
+    try:
+        return check_out_dir(Path(text))
+    except ConfigurationError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def argument_parser(description: str, default_steps: int | None = None) -> argparse.ArgumentParser:
     p = OneLineParser(description=description)
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: out/)")
+    p.add_argument("--out", type=out_dir, default=DEFAULT_OUT, help="output folder (default: out/)")
     p.add_argument(
-        "--steps", type=int, default=default_steps, help="iteration cap (default: the scenario's)"
+        "--steps",
+        type=positive_int,
+        default=default_steps,
+        help="iteration cap (default: the scenario's)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (≥ 0)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of every random draw")
     p.add_argument(
         "--ideal-features",
         action="store_true",
         help="exact projection instead of rendering + OpenCV (fast)",
     )
     p.add_argument("--no-record", action="store_true", help="do not write the .rrd recording")
-    p.add_argument("--noise", type=float, default=None, help="Gaussian pixel noise σ (px)")
     p.add_argument(
-        "--image-every", type=int, default=2, help="record the wrist image every N steps (2)"
+        "--noise", type=nonnegative_float, default=None, help="Gaussian pixel noise σ (px)"
+    )
+    p.add_argument(
+        "--image-every",
+        type=positive_int,
+        default=2,
+        help="record the wrist image every N steps (2)",
     )
     g = p.add_argument_group("what-if overrides of the scenario (the question of the paper)")
     g.add_argument(
@@ -109,12 +152,15 @@ def check_out_dir(out: Path) -> Path:
     """An output folder that exists or can be made, and is writable (checked before any work)."""
     import os
 
-    out = Path(out)
-    if str(out) == "":
+    if not str(out).strip():
         raise ConfigurationError("--out must name a folder, got an empty path")
+    out = Path(out)
     probe = out
-    while not probe.exists():
-        probe = probe.parent
+    try:
+        while not probe.exists():
+            probe = probe.parent
+    except (OSError, ValueError) as exc:  # a NUL byte, a name too long, ...
+        raise ConfigurationError(f"--out {str(out)!r}: not a usable path ({exc})") from None
     if not probe.is_dir():
         raise ConfigurationError(f"--out {out}: {probe} is a file, not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):

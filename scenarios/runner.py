@@ -4,13 +4,24 @@ the one servo loop (:mod:`controllers.servo`) → a JSON summary and a Rerun rec
 ``run(scenario, RunOptions(...))`` builds the world the scenario names (the MuJoCo Panda or the
 free-flying camera), prints the prediction before moving, runs the loop and writes
 ``<out>/<name>.json`` (and ``<out>/<name>.rrd`` when recording). Everything is deterministic
-under the seed. The outputs are written even when the run ends in an error or Ctrl-C.
+under the seed.
+
+Outputs (:class:`RunOutputs`): nothing lost, nothing half-written. The run takes a lock file
+``<out>/.<name>.lock`` (another live run of the same name into the same folder is a clear
+ConfigurationError, before any work); the recording and the JSON are written under temporary
+names (``.<name>.<pid>.partial.rrd/.json``) and renamed into place together when both are
+complete, with signals held off during the renames. So every end of a run (converged, any
+outcome, an error, Ctrl-C, SIGTERM, SIGHUP: the loop ends those as ``interrupted``) leaves
+complete, valid outputs, and a run that never got to its end (a bad set-up, an exception)
+leaves the previous ones untouched. A ``--no-record`` run removes a stale ``<name>.rrd``.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -19,7 +30,7 @@ import numpy as np
 from controllers.errors import ConfigurationError
 from controllers.lie import offset_pose
 from controllers.outcome import Outcome, departure_iteration
-from controllers.sensors import IdealSensor, with_noise
+from controllers.sensors import FaultConfig, IdealSensor, check_noise, with_faults, with_noise
 from controllers.servo import ServoResult, ServoSetup, Trace, prepare, servo
 from controllers.stability import StabilityVerdict
 from scenarios.scenario import Scenario
@@ -107,17 +118,23 @@ def build_rig(scn: Scenario, seed: int = 0):
             seed=seed,
         )
     )
-    return PandaRig(world, build_kinematics(), scn.dls)
+    faults = getattr(scn, "faults", None)
+    limit = None if faults is None else faults.joint_velocity_limit
+    return PandaRig(world, build_kinematics(), scn.dls, joint_velocity_limit=limit)
 
 
 def build_sensor(scn: Scenario, opts: RunOptions):
-    """Ideal projection or rendered dots, plus the scenario's (or the options') pixel noise."""
+    """Ideal projection or rendered dots, plus the scenario's (or the options') pixel noise,
+    behind the scenario's fault wrappers (controllers.sensors.with_faults)."""
     noise = scn.noise_px if opts.noise_px is None else opts.noise_px
+    faults = check_faults(scn)
     if _rendered(scn, opts):
         from sim.dot_sensor import DotSensor
 
-        return with_noise(DotSensor(scn.camera.width, scn.camera.height), noise)
-    return with_noise(IdealSensor(), noise)
+        return with_faults(
+            with_noise(DotSensor(scn.camera.width, scn.camera.height), noise), faults
+        )
+    return with_faults(with_noise(IdealSensor(), noise), faults)
 
 
 def start_pose(scn: Scenario) -> np.ndarray:
@@ -129,13 +146,148 @@ def estimated_intrinsics(scn: Scenario):
     return scn.camera.intrinsics.scaled(fx=fx, fy=fy, cx=cx, cy=cy)
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+
 def check_options(opts: RunOptions) -> int | None:
     """Validate the options before anything is built; returns the step override."""
-    if opts.steps is not None and (isinstance(opts.steps, bool) or int(opts.steps) < 1):
-        raise ConfigurationError(f"steps must be ≥ 1, got {opts.steps}")
-    if int(opts.image_every) < 1:
-        raise ConfigurationError(f"image_every must be ≥ 1, got {opts.image_every}")
+    if opts.steps is not None and (not _is_int(opts.steps) or opts.steps < 1):
+        raise ConfigurationError(f"steps must be an integer ≥ 1, got {opts.steps!r}")
+    if not _is_int(opts.image_every) or opts.image_every < 1:
+        raise ConfigurationError(f"image_every must be an integer ≥ 1, got {opts.image_every!r}")
+    if not _is_int(opts.seed) or opts.seed < 0:
+        raise ConfigurationError(f"seed must be an integer ≥ 0, got {opts.seed!r}")
+    if opts.noise_px is not None:
+        check_noise(opts.noise_px)
+    if opts.out is not None and str(opts.out) == "":
+        raise ConfigurationError("out must name a folder, got an empty path")
     return None if opts.steps is None else int(opts.steps)
+
+
+def check_faults(scn: Scenario) -> FaultConfig | None:
+    """The scenario's faults: a FaultConfig or None; the joint drive only on the Panda."""
+    faults = getattr(scn, "faults", None)
+    if faults is not None and not isinstance(faults, FaultConfig):
+        raise ConfigurationError(f"faults must be a FaultConfig or None, got {faults!r}")
+    if faults is not None and faults.joint_velocity_limit is not None and scn.world != "panda":
+        raise ConfigurationError("joint_velocity_limit is a fault of the Panda's joint drives")
+    return faults
+
+
+class FaultLog:
+    """Observer counting the fault events of the measurements (``Measurement.events``)."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, int] = {}
+        self.first: dict[str, int] = {}
+
+    def start(self, setup) -> None:
+        pass
+
+    def step(self, rec) -> None:
+        for ev in rec.measurement.events:
+            kind = ev.split(":")[0]
+            self.counts[kind] = self.counts.get(kind, 0) + 1
+            self.first.setdefault(kind, rec.iteration)
+
+    def end(self, result) -> None:
+        pass
+
+
+# --- outputs: a lock, temporary names, one commit ------------------------------------------
+class RunOutputs:
+    """The files of one run in ``out`` (see the module docstring): lock, temporaries, commit."""
+
+    def __init__(self, out: Path, name: str, record: bool) -> None:
+        self.out, self.name, self.record = Path(out), name, record
+        self.json_path = self.out / f"{name}.json"
+        self.rrd_path = self.out / f"{name}.rrd"
+        tag = f".{name}.{os.getpid()}.partial"
+        self.rrd_tmp = self.out / f"{tag}.rrd"
+        self.json_tmp = self.out / f"{tag}.json"
+        self.lock = self.out / f".{name}.lock"
+        self._locked = False
+
+    def acquire(self) -> RunOutputs:
+        """Make the folder and take the lock (ConfigurationError if a live run holds it)."""
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigurationError(f"out {self.out}: cannot create the folder: {exc}") from None
+        for _ in range(2):
+            try:
+                fd = os.open(self.lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                holder = _lock_holder(self.lock)
+                if holder is not None:
+                    raise ConfigurationError(
+                        f"out {self.out}: another run (pid {holder}) is writing {self.name!r} "
+                        f"there (lock {self.lock.name}); wait for it or choose another --out"
+                    ) from None
+                self.lock.unlink(missing_ok=True)  # left by a run that was killed
+                continue
+            except OSError as exc:
+                raise ConfigurationError(f"out {self.out}: not writable: {exc}") from None
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            self._locked = True
+            return self
+        raise ConfigurationError(f"out {self.out}: could not take the lock {self.lock.name}")
+
+    def commit(self, summary: dict) -> None:
+        """Write the JSON, then rename the outputs into place (signals held off)."""
+        text = json.dumps(summary, indent=1, allow_nan=False)
+        self.json_tmp.write_text(text)
+        with _signals_held():
+            if self.record:
+                self.json_path.unlink(missing_ok=True)  # never a new .rrd beside an old JSON
+                self.rrd_tmp.replace(self.rrd_path)
+            else:
+                self.rrd_path.unlink(missing_ok=True)  # a stale recording of an older run
+            self.json_tmp.replace(self.json_path)
+
+    def release(self) -> None:
+        """Remove the temporaries (if the run did not commit) and the lock."""
+        for p in (self.rrd_tmp, self.json_tmp):
+            p.unlink(missing_ok=True)
+        if self._locked:
+            self.lock.unlink(missing_ok=True)
+            self._locked = False
+
+
+def _lock_holder(lock: Path) -> int | None:
+    """The pid of the live process that holds ``lock`` (None: stale or unreadable)."""
+    try:
+        pid = int(lock.read_text().strip() or "0")
+    except (OSError, ValueError):
+        return None
+    if pid <= 0:
+        return None
+    if pid == os.getpid():
+        return pid
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except PermissionError:
+        return pid
+    return pid
+
+
+_HELD = frozenset(
+    {signal.SIGINT, signal.SIGTERM, *([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])}
+)
+
+
+class _signals_held:
+    """Hold SIGINT/SIGTERM/SIGHUP while the outputs are renamed (delivered right after)."""
+
+    def __enter__(self):
+        self.old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+
+    def __exit__(self, *exc) -> None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, self.old)
 
 
 # --- one run -------------------------------------------------------------------------------
@@ -144,9 +296,40 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
     steps = check_options(opts) or scn.steps
     noise = scn.noise_px if opts.noise_px is None else opts.noise_px
     sensor = build_sensor(scn, opts)
+    if _rendered(scn, opts):
+        from sim._mujoco import require_rendering
+
+        require_rendering()  # a bad MUJOCO_GL is said before any work
+    outputs = None if opts.out is None else RunOutputs(opts.out, scn.name, opts.record)
+    if outputs is not None:
+        outputs.acquire()
+    try:
+        log = FaultLog()
+        result, setup = _run(scn, opts, steps, noise, sensor, outputs, log)
+        summary = _summary(scn, opts, setup, result, noise)
+        summary["faults"] = None if scn.faults is None else scn.faults.to_dict()
+        summary["fault_events"] = {
+            k: {"count": n, "first_iteration": log.first[k]} for k, n in log.counts.items()
+        }
+        if outputs is not None:
+            outputs.commit(summary)
+    finally:
+        if outputs is not None:
+            outputs.release()
+    if not opts.quiet:
+        print(_console_summary(summary))
+    if result.outcome is Outcome.INTERRUPTED:
+        raise KeyboardInterrupt
+    if outputs is None:
+        return RunResult(scn.name, result, summary, None, None)
+    rrd = outputs.rrd_path if opts.record else None
+    return RunResult(scn.name, result, summary, rrd, outputs.json_path)
+
+
+def _run(scn: Scenario, opts: RunOptions, steps: int, noise, sensor, outputs, log):
+    """Build the rig, prepare, servo (recording into the temporary .rrd): (result, setup)."""
     rig = build_rig(scn, opts.seed)
     say = (lambda *a: None) if opts.quiet else print
-    out = None if opts.out is None else Path(opts.out)
     try:
         setup = prepare(
             rig,
@@ -159,17 +342,15 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
             estimated_intrinsics(scn),
         )
         say(_header(scn, opts, setup, noise))
-        observers = []
-        rrd_path = out / f"{scn.name}.rrd" if opts.record and out is not None else None
-        if rrd_path is not None:
-            out.mkdir(parents=True, exist_ok=True)
+        observers = [log]
+        if outputs is not None and opts.record:
             from scenarios.recording import recorder_observer
 
             observers.append(
                 recorder_observer(
                     scn,
                     rig,
-                    rrd_path,
+                    outputs.rrd_tmp,
                     opts.image_every,
                     opts.record_threaded,
                     lambda setup, res: _markdown(scn, setup.prediction, res),
@@ -178,18 +359,7 @@ def run(scn: Scenario, opts: RunOptions = RunOptions()) -> RunResult:
         result = servo(rig, sensor, scn.depth, setup, observers, seed=opts.seed)
     finally:
         rig.close()
-    summary = _summary(scn, opts, setup, result, noise)
-    json_path = None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        json_path = out / f"{scn.name}.json"
-        tmp = json_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(summary, indent=1, allow_nan=False))
-        tmp.replace(json_path)
-    say(_console_summary(summary))
-    if result.outcome is Outcome.INTERRUPTED:
-        raise KeyboardInterrupt
-    return RunResult(scn.name, result, summary, rrd_path, json_path)
+    return result, setup
 
 
 def _header(scn: Scenario, opts: RunOptions, setup: ServoSetup, noise: float) -> str:

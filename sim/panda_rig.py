@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.errors import ConfigurationError
 from controllers.kinematics import (
     DLSConfig,
     PandaKinematics,
@@ -51,7 +52,27 @@ def build_kinematics() -> PandaKinematics:
 class PandaRig:
     """A :class:`sim.world.World` driven through the Pinocchio kinematics (module docstring)."""
 
-    def __init__(self, world: World, kinematics: PandaKinematics, dls: DLSConfig) -> None:
+    def __init__(
+        self,
+        world: World,
+        kinematics: PandaKinematics,
+        dls: DLSConfig,
+        joint_velocity_limit: float | None = None,
+    ) -> None:
+        """``joint_velocity_limit`` (rad/s): a fault option, every |q̇_i| clipped to it after the
+        DLS solution (a drive that saturates: the direction of q̇ is not kept, the achieved
+        camera twist is J q̇ of the clipped q̇ and the command says ``saturated``)."""
+        if joint_velocity_limit is not None and not (
+            isinstance(joint_velocity_limit, int | float)
+            and not isinstance(joint_velocity_limit, bool)
+            and np.isfinite(joint_velocity_limit)
+            and joint_velocity_limit > 0
+        ):
+            raise ConfigurationError(
+                f"joint_velocity_limit must be a finite number > 0 rad/s, got "
+                f"{joint_velocity_limit!r}"
+            )
+        self.joint_velocity_limit = joint_velocity_limit
         self.world = world
         self.kinematics = kinematics
         self.dls = dls
@@ -74,13 +95,19 @@ class PandaRig:
         res = twist_to_joint_velocities(
             self.kinematics, frame.q, twist, self.dls, dt=self.control_period
         )
+        qdot, achieved, saturated = res.qdot, res.achieved_twist, res.velocity_saturated
+        lim = self.joint_velocity_limit
+        if lim is not None and float(np.max(np.abs(qdot))) > lim:
+            qdot = np.clip(qdot, -lim, lim)
+            achieved = self.kinematics.camera_jacobian(frame.q) @ qdot
+            saturated = True
         return RigCommand(
             twist=twist,
-            achieved=res.achieved_twist,
-            actuation=res.qdot,
+            achieved=achieved,
+            actuation=qdot,
             joint_limit=res.position_clamped,
             singular=res.singular and res.sigma_min < SINGULAR_SIGMA,
-            saturated=res.velocity_saturated,
+            saturated=saturated,
         )
 
     def advance(self, command: RigCommand, image: bool) -> Frame:
