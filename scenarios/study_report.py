@@ -158,6 +158,7 @@ def plot_convergence(ax, d: Data, label_prefix: str = "", style: str = "-o") -> 
         x = np.array([q["rho"] for q in r])
         p = np.array([q["p"] for q in r])
         err = np.array([[q["p"] - q["lo"] for q in r], [q["hi"] - q["p"] for q in r]])
+        err = np.maximum(err, 0.0)  # rounding at p = 0 or 1
         ax.errorbar(x, p, yerr=err, fmt=style, ms=4, capsize=3, color=CHOICE_COLOURS[choice],
                     label=f"{label_prefix}{choice.upper()} L̂")  # fmt: skip
     ax.set_xlabel(_depth_unit(d))
@@ -250,7 +251,9 @@ def figure_retreat(d: Data, path: Path) -> Path | None:
 
     if not d.varies("roll_deg"):
         return None
-    m = d.cols["distance_ratio"] == 1.0 if (d.cols["distance_ratio"] == 1.0).any() else True
+    ratios = np.array(_levels(d, "distance_ratio"))
+    nearest = float(ratios[np.argmin(np.abs(ratios - 1.0))])
+    m = d.cols["distance_ratio"] == nearest
     fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
     xs = np.array(_levels(d, "roll_deg"))
     for choice in _levels(d, "interaction"):
@@ -267,11 +270,10 @@ def figure_retreat(d: Data, path: Path) -> Path | None:
         ax.fill_between(xs, lo, hi, color=col, alpha=0.15)
     ax.set_xlabel("start rotation about the optical axis (°)")
     ax.set_ylabel("largest retreat along the optical axis (mm)")
-    ax.set_yscale("symlog", linthresh=10)
     ax.grid(alpha=0.3)
     ax.legend(title="band: 5–95 % of the runs")
-    ax.set_title(f"{d.name}: camera retreat vs rotation about the optical axis (start at the "
-                 "desired distance)", fontsize=10)  # fmt: skip
+    ax.set_title(f"{d.name}: camera retreat vs rotation about the optical axis (start distance "
+                 f"{nearest:g} × desired)", fontsize=10)  # fmt: skip
     return figures.save(fig, path)
 
 
