@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -23,6 +22,7 @@ from controllers.maps import planar_stability_map, planar_stability_map_loop
 from controllers.paper import load_paper_layout
 from scenarios import fig1_planar_maps as f1
 from scenarios import paper_common as pc
+from scenarios.cli import OneLineParser, out_dir, positive_int
 from scenarios.free_camera import simulate, simulate_batch
 
 
@@ -88,9 +88,9 @@ def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/bench"))
-    ap.add_argument("--loop-stride", type=int, default=9)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=out_dir, default=Path("out/bench"))
+    ap.add_argument("--loop-stride", type=positive_int, default=9)
     args = ap.parse_args(argv)
     r = run_all(args.loop_stride)
     print(

@@ -8,8 +8,6 @@ and finger opening (sim.scene).
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
 from controllers.kinematics import (
@@ -19,6 +17,7 @@ from controllers.kinematics import (
     inverse_kinematics,
     offset_pose,
 )
+from scenarios.cli import OneLineParser, nonnegative_int, positive_int
 from sim.robot_description import (
     ARM_JOINT_NAMES,
     FINGER_JOINT_NAMES,
@@ -32,9 +31,9 @@ BUDGET_US = 200.0
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=5000, help="calls per measurement")
-    ap.add_argument("--seed", type=int, default=0)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=positive_int, default=5000, help="calls per measurement")
+    ap.add_argument("--seed", type=nonnegative_int, default=0)
     args = ap.parse_args(argv)
 
     kin = PandaKinematics.from_urdf(

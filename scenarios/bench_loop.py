@@ -15,7 +15,6 @@ Usage: uv run scenarios/bench_loop.py [--steps N] [--readme]
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import tempfile
 import time
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.servo import STAGES  # measure, control, plan, judge, observe, advance
+from scenarios.cli import OneLineParser, positive_int
 from scenarios.readme_blocks import write_block
 from scenarios.runner import RunOptions, run
 from scenarios.scenario_file import load_case
@@ -58,9 +58,11 @@ VARIANTS = (
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--rounds", type=int, default=3, help="interleaved repetitions (median)")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=positive_int, default=200)
+    ap.add_argument(
+        "--rounds", type=positive_int, default=3, help="interleaved repetitions (median)"
+    )
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = ap.parse_args(argv)
     scn = dataclasses.replace(

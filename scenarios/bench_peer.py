@@ -15,7 +15,6 @@ path. Speed: median time per iteration over repeats, in-process for both, and th
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
@@ -27,6 +26,7 @@ from controllers.lie import offset_pose
 from controllers.outcome import OutcomeCriteria, OutcomeRule
 from controllers.sensors import IdealSensor
 from controllers.servo import run_servo
+from scenarios.cli import OneLineParser, positive_int
 from scenarios.readme_blocks import write_block
 from sim.free_camera import FreeCamera
 
@@ -139,9 +139,9 @@ def block(r: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--repeats", type=int, default=7)
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=positive_int, default=200)
+    ap.add_argument("--repeats", type=positive_int, default=7)
     ap.add_argument("--readme", action="store_true", help="rewrite the README block")
     args = ap.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:

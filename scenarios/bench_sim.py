@@ -5,10 +5,10 @@ uv run scenarios/bench_sim.py [--frames 200] [--readme]   (--readme: write READM
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import sim  # noqa: F401
+from scenarios.cli import OneLineParser, positive_int
 from scenarios.readme_blocks import write_block
 from sim.geometry import look_at_optical
 from sim.ik import solve_camera_ik
@@ -50,8 +50,8 @@ def accuracy(target) -> tuple[float, float, int]:
 def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=200)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=positive_int, default=200)
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = ap.parse_args(argv)
     cfg = WorldConfig()

@@ -25,7 +25,6 @@ hold, if any) is redrawn at 0.5°.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import math
 from pathlib import Path
@@ -35,6 +34,7 @@ import numpy as np
 from controllers.errors import InvalidInputError
 from scenarios import fig1_planar_maps as f1
 from scenarios import paper_common as pc
+from scenarios.cli import OneLineParser, nonnegative_int, out_dir, positive_float, positive_int
 
 BORDER, MIN_SEP, MIN_ANGLE_DEG = 20.0, 30.0, 15.0
 CELL, MIN_CELLS = 125.0, 12
@@ -156,11 +156,11 @@ def run_all(n_samples: int = N_SAMPLES, seed: int = SEED, step_deg: float = 2.0)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/fig1_search"))
-    ap.add_argument("--samples", type=int, default=N_SAMPLES)
-    ap.add_argument("--seed", type=int, default=SEED)
-    ap.add_argument("--step", type=float, default=2.0, help="search grid step (degrees)")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=out_dir, default=Path("out/fig1_search"))
+    ap.add_argument("--samples", type=positive_int, default=N_SAMPLES)
+    ap.add_argument("--seed", type=nonnegative_int, default=SEED)
+    ap.add_argument("--step", type=positive_float, default=2.0, help="search grid step (degrees)")
     args = ap.parse_args(argv)
     res = run_all(args.samples, args.seed, args.step)
     layouts = res.pop("_layouts")

@@ -11,7 +11,6 @@ Layouts (pixels, chosen to resemble the numbering visible in the extracted figur
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 from controllers.depth import plane_normal
 from controllers.maps import cell_of, map_fractions, planar_stability_map
 from scenarios import paper_common as pc
+from scenarios.cli import OneLineParser, out_dir, positive_float
 
 K500 = np.array([[500.0, 0.0, 250.0], [0.0, 500.0, 250.0], [0.0, 0.0, 1.0]])
 N_TRUE = plane_normal(0.0, math.pi / 6)
@@ -189,9 +189,9 @@ def plot_maps(points: np.ndarray, maps: dict, res: dict, path: Path, suptitle: s
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/fig1"))
-    ap.add_argument("--step", type=float, default=0.5, help="grid step (degrees)")
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=out_dir, default=Path("out/fig1"))
+    ap.add_argument("--step", type=positive_float, default=0.5, help="grid step (degrees)")
     args = ap.parse_args(argv)
     res = run_all(args.step)
     maps = res.pop("_maps")

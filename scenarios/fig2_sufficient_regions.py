@@ -31,7 +31,6 @@ L̂⁺ and so every μ_i, which the joint search tries to honour (reported).
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from controllers.camera import pixels_to_normalized
 from controllers.errors import InvalidInputError
 from controllers.maps import delta_region_exact, delta_region_linear, sufficient_blocks
 from scenarios import paper_common as pc
+from scenarios.cli import OneLineParser, nonnegative_int, out_dir
 from scenarios.fig1_planar_maps import K500  # the same image and intrinsics as Fig. 1
 
 PAPER_MU_3 = (0.1861, 0.2188)
@@ -446,9 +446,9 @@ def _plot(res: dict, out_dir: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/fig2"))
-    ap.add_argument("--seed", type=int, default=SEED)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=out_dir, default=Path("out/fig2"))
+    ap.add_argument("--seed", type=nonnegative_int, default=SEED)
     args = ap.parse_args(argv)
     res = run_all(seed=args.seed)
     args.out.mkdir(parents=True, exist_ok=True)

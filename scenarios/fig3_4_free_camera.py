@@ -15,7 +15,6 @@ Writes under --out: fig3_4_free_camera.png, one .rrd per run, fig3_4_free_camera
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from controllers.outcome import Outcome, departure_iteration
 from controllers.paper import load_paper_layout
 from controllers.stability import predict
 from scenarios import paper_common as pc
+from scenarios.cli import OneLineParser, nonnegative_int, out_dir, positive_int
 from scenarios.free_camera import simulate, simulate_batch
 
 DIVERGING = {Outcome.DIVERGED, Outcome.LOCAL_MINIMUM, Outcome.FEATURES_LOST}
@@ -112,11 +112,11 @@ def run_all(seed: int = 0, mc: int = 64, max_iterations: int = pc.MAX_ITERATIONS
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/fig3_4"))
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--mc", type=int, default=64, help="noise seeds in the Monte-Carlo")
-    ap.add_argument("--max-iterations", type=int, default=pc.MAX_ITERATIONS)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=out_dir, default=Path("out/fig3_4"))
+    ap.add_argument("--seed", type=nonnegative_int, default=0)
+    ap.add_argument("--mc", type=positive_int, default=64, help="noise seeds in the Monte-Carlo")
+    ap.add_argument("--max-iterations", type=positive_int, default=pc.MAX_ITERATIONS)
     ap.add_argument("--no-rrd", action="store_true")
     args = ap.parse_args(argv)
     import matplotlib

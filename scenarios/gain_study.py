@@ -9,12 +9,12 @@ Usage: uv run scenarios/gain_study.py [--gains 5 10 15 20 25 30] [--steps 6000] 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import tempfile
 from pathlib import Path
 
 from controllers.ibvs import ConstantGain
+from scenarios.cli import OneLineParser, positive_float, positive_int
 from scenarios.readme_blocks import write_block
 from scenarios.runner import RunOptions, run
 from scenarios.scenario_file import load_case
@@ -25,9 +25,9 @@ def _mm(t) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--gains", type=float, nargs="+", default=[5, 10, 15, 20, 25, 30])
-    ap.add_argument("--steps", type=int, default=6000)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gains", type=positive_float, nargs="+", default=[5, 10, 15, 20, 25, 30])
+    ap.add_argument("--steps", type=positive_int, default=6000)
     ap.add_argument("--readme", action="store_true")
     args = ap.parse_args(argv)
     base = load_case("paper_unstable")

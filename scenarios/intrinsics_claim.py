@@ -14,7 +14,6 @@ worst 10 % variant is run in the free-camera simulator.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from controllers.camera import normalized_to_pixels
 from controllers.paper import load_paper_layout
 from controllers.stability import closed_loop_eigenvalues
 from scenarios import paper_common as pc
+from scenarios.cli import OneLineParser, out_dir, unit_fraction
 from scenarios.free_camera import simulate
 
 PARAMS = ("fx", "fy", "cx", "cy")
@@ -93,9 +93,9 @@ def run_all(eps: float = 0.10, case: str = "stable") -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/intrinsics"))
-    ap.add_argument("--eps", type=float, default=0.10)
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=out_dir, default=Path("out/intrinsics"))
+    ap.add_argument("--eps", type=unit_fraction, default=0.10)
     args = ap.parse_args(argv)
     res = run_all(args.eps)
     pc.write_json(args.out / "intrinsics_claim.json", res)

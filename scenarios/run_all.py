@@ -5,16 +5,21 @@ runs with ideal features (exact projection) and, unless ``--ideal-only``, with r
 OpenCV in the loop. Recordings and JSON summaries go to ``--out``.
 
 Usage: uv run scenarios/run_all.py [--out out/all] [--ideal-only] [--no-record] [--readme]
+       [the options of every scenario script: --steps, --seed, --noise, --image-every,
+       --ideal-features, what-if overrides (not with --readme)]
 """
 
 from __future__ import annotations
 
-import argparse
 import math
+import sys
+from dataclasses import replace
 from pathlib import Path
 
+from controllers.errors import IBVSError
+from scenarios.cli import apply_overrides, argument_parser, handle_termination, options_from_args
 from scenarios.readme_blocks import write_block
-from scenarios.runner import RunOptions, run
+from scenarios.runner import run
 from scenarios.scenario_file import load_case
 
 #: The robot scenarios of the table, in its order (files in scenarios/cases/).
@@ -63,19 +68,42 @@ def format_row(scn, res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/all"))
-    ap.add_argument("--ideal-only", action="store_true")
-    ap.add_argument("--no-record", action="store_true")
+    ap = argument_parser(__doc__.splitlines()[0])  # the options of every scenario script
+    ap.set_defaults(out=Path("out/all"))
+    ap.add_argument(
+        "--ideal-only",
+        action="store_true",
+        help="only the ideal-projection runs (same as --ideal-features)",
+    )
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     args = ap.parse_args(argv)
+    args.ideal_only = args.ideal_only or args.ideal_features
+    overrides = ("steps", "noise", "constant_depth", "depth_scale", "depth_error", "gain")
+    overrides += ("interaction", "intrinsics")
+    changed = [k for k in overrides if getattr(args, k) is not None]
+    changed += ["seed"] if args.seed else []
+    if args.readme and changed:
+        ap.error(f"--readme writes the table of the scenarios as they are; drop {changed}")
     modes = [("ideal", True)] + ([] if args.ideal_only else [("rendered", False)])
+    try:
+        base = options_from_args(args)
+        cases = [apply_overrides(load_case(name), args) for name in ROBOT_CASES]
+    except IBVSError as exc:
+        ap.error(str(exc))
+    handle_termination()
     rows = []
-    for scn in [load_case(name) for name in ROBOT_CASES]:
+    for scn in cases:
         res = {}
         for mode, ideal in modes:
-            opts = RunOptions(out=args.out / mode, ideal_features=ideal, record=not args.no_record)
-            res[mode] = run(scn, opts).summary
+            opts = replace(base, out=args.out / mode, ideal_features=ideal, quiet=True)
+            try:
+                res[mode] = run(scn, opts).summary
+            except IBVSError as exc:
+                print(f"{ap.prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+                return 2
+            except KeyboardInterrupt:
+                print(f"{ap.prog}: interrupted; outputs written to {args.out}", file=sys.stderr)
+                return 130
         rows.append((scn, res))
     head = ["scenario", "assumed depths", "predicted (max Re eig Q; Σμ|δ|)"]
     for mode, _ in modes:

@@ -9,13 +9,13 @@ projection through K and T_world_cam as red crosses).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sim  # noqa: F401  (sets MUJOCO_GL before MuJoCo is imported)
+from scenarios.cli import OneLineParser, out_dir
 from sim.ik import solve_camera_ik
 from sim.perception import DotExtractor
 from sim.scene import Q_VIEW
@@ -27,8 +27,8 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
     import numpy as np
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/show_scene"))
+    ap = OneLineParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=out_dir, default=Path("out/show_scene"))
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     for target in (planar_dot_target(), default_posts_target()):
