@@ -84,6 +84,44 @@ def ratio_bound(rel_sd: np.ndarray, n: int, alpha: float = ALPHA) -> np.ndarray:
     return e * (1.0 + e) + BOUND_FLOOR
 
 
+# --- the plan of an exploration ---------------------------------------------------------------
+METHODS = ("offline", "online")
+
+
+@dataclass(frozen=True)
+class ExplorationPlan:
+    """How certify-then-servo explores before servoing.
+
+    method: "offline" (triangulation + PnP, :func:`estimate_desired_depths`) or "online"
+    (:class:`InverseDepthFilter`, then CURRENT/MEAN L̂ from it); max_motion_m: the allowed
+    exploratory translation (m); speed_m_s: its speed; check_every: the certificate is checked
+    every this many views (from ``min_views`` on); alpha: the family-wise miss probability of
+    the bounds; image_margin_px: the planned motion keeps every point this far inside the image.
+    """
+
+    method: str = "offline"
+    max_motion_m: float = 0.05
+    speed_m_s: float = 0.05
+    check_every: int = 5
+    min_views: int = 5
+    alpha: float = ALPHA
+    image_margin_px: float = 25.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InvalidInputError(
+                f"estimation method must be one of {METHODS}, got {self.method!r}"
+            )
+        for key in ("max_motion_m", "speed_m_s", "alpha", "image_margin_px"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise InvalidInputError(f"estimation {key} must be finite and > 0, got {v}")
+        if not self.alpha < 1:
+            raise InvalidInputError(f"estimation alpha must be < 1, got {self.alpha}")
+        if self.check_every < 1 or self.min_views < 2:
+            raise InvalidInputError("estimation check_every must be ≥ 1 and min_views ≥ 2")
+
+
 # --- the data of an exploration -------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class Exploration:
@@ -369,14 +407,16 @@ class InverseDepthFilter:
         if mem.s_prev is not None and float(v[:3] @ v[:3]) > 0:
             sp = mem.s_prev
             nu, w = v[:3], v[3:]
-            # predict ρ over the period, at the previous points
-            rho = rho + dt * (rho**2 * nu[2] + rho * (sp[:, 1] * w[0] - sp[:, 0] * w[1]))
+            sm = 0.5 * (sp + s)  # midpoint rule over the period (second-order accurate)
+            drho = dt * (rho**2 * nu[2] + rho * (sm[:, 1] * w[0] - sm[:, 0] * w[1]))
             var = var + self.process * rho**2
-            C = C_matrix(sp).reshape(-1, 2, 3)
-            B = B_matrix(sp).reshape(-1, 2, 3)
-            phi = dt * (C @ nu)  # (n, 2): Δs = ρ φ + dt B ω
+            C = C_matrix(sm).reshape(-1, 2, 3)
+            B = B_matrix(sm).reshape(-1, 2, 3)
+            rho_m = rho + 0.5 * drho  # ρ at the midpoint; Δs = ρ_m φ + dt B ω
+            phi = dt * (C @ nu)
             y = (s - sp) - dt * (B @ w)
-            innov = y - rho[:, None] * phi
+            innov = y - rho_m[:, None] * phi
+            rho = rho + drho
             sig2 = rss / count if count > 0 else float(np.mean(innov**2))
             sig2 = max(sig2, 1e-30)
             pp = np.einsum("ia,ia->i", phi, phi)

@@ -45,7 +45,7 @@ from controllers.estimation import (
     estimate_desired_depths,
 )
 from controllers.ibvs import InteractionChoice
-from controllers.lie import invert
+from controllers.lie import invert, so3_log
 from controllers.outcome import Outcome
 from controllers.servo import ServoResult, ServoSetup, prepare, servo
 from controllers.stability import StabilityVerdict
@@ -176,11 +176,23 @@ def known_pose(rig, frame) -> np.ndarray:
     return np.asarray(frame.T_world_cam, dtype=float)
 
 
+def measured_twist(T_prev: np.ndarray, T: np.ndarray, dt: float) -> np.ndarray:
+    """The body twist (ν, ω) that moved the camera from T_prev to T in dt, from the known
+    poses: (R_prevᵀ(c − c_prev), θu(R_prevᵀR)) / dt (first order in the step)."""
+    R0 = T_prev[:3, :3]
+    return np.concatenate([R0.T @ (T[:3, 3] - T_prev[:3, 3]), so3_log(R0.T @ T[:3, :3])]) / dt
+
+
 def _offline_check(views, setup: ServoSetup, plan: ExplorationPlan) -> tuple[Check, DepthEstimate]:
     T = np.array([v[0] for v in views])
     m = np.array([v[1] for v in views])
     exp = Exploration(T, m, setup.s_hat_star, setup.K_hat.fx)
-    est = estimate_desired_depths(exp, alpha=plan.alpha)
+    try:
+        est = estimate_desired_depths(exp, alpha=plan.alpha)
+    except IBVSError:  # too little disparity yet: a point behind a camera, a degenerate PnP
+        inf = np.full(setup.n_points, math.inf)
+        cert = certify(setup.s_hat_star, setup.z_hat_star, inf)
+        return Check(len(views) - 1, exp.baseline_m, setup.z_hat_star, inf, cert, math.nan), None
     cert = certify(setup.s_hat_star, est.z_hat, est.bounds)
     return Check(len(views) - 1, exp.baseline_m, est.z_hat, est.bounds, cert, est.sigma_px), est
 
@@ -220,7 +232,8 @@ def explore(
         s_hat = pixels_to_normalized(meas.pixels, setup.K_hat.K)
         views.append((known_pose(rig, frame), s_hat))
         if source is not None:
-            inp = DepthInput(s_hat, frame.depths, applied, rig.control_period, frame.time)
+            moved = measured_twist(views[-2][0], views[-1][0], rig.control_period) if k else applied
+            inp = DepthInput(s_hat, frame.depths, moved, rig.control_period, frame.time)
             state = source.update(state, inp)
             est = state
         due = k + 1 >= plan.min_views and (k % plan.check_every == 0 or k == steps)
@@ -361,13 +374,20 @@ def run_certified(scn: Scenario, opts: RunOptions | None = None) -> CertifiedRun
         out = Path(opts.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / f"{scn.name}.certify.json").write_text(
-            json.dumps(run.summary(), indent=1, allow_nan=False, default=_nan_safe)
+            json.dumps(_strict(run.summary()), indent=1, allow_nan=False)
         )
     return run
 
 
-def _nan_safe(x):
-    return None
+def _strict(x):
+    """The summary as strict JSON: NaN and ±inf become null (RFC 8259)."""
+    if isinstance(x, dict):
+        return {k: _strict(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_strict(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def main(argv=None) -> int:
