@@ -437,6 +437,10 @@ def departure_iteration(translation_norm: np.ndarray, factor: float = DEPARTURE_
     """First iteration k with ‖t_k‖ > ``factor`` · ‖t_0‖ (None: never), for a series (T,) of
     translation-error norms; for a batch (B, T) an int array with −1 where never."""
     t = np.asarray(translation_norm, dtype=float)
+    if t.ndim not in (1, 2):
+        raise ShapeMismatchError(f"a series is (T,) or (B, T), got {t.shape}")
+    if t.ndim == 2 and t.shape[1] == 0:
+        raise InvalidInputError("series must hold at least one iteration")
     if t.ndim == 1:
         idx = np.flatnonzero(t > factor * t[0]) if t.size else np.zeros(0, int)
         return None if idx.size == 0 else int(idx[0])
