@@ -71,14 +71,25 @@ class IdealSensor:
         return Measurement(pixels, seen)
 
 
+#: the largest pixel noise σ (or outlier offset) accepted: beyond it no pixel means anything
+MAX_NOISE_PX = 1e4
+
+
 def check_noise(sigma_px: float) -> float:
-    """A pixel-noise σ: finite and ≥ 0 (px)."""
+    """A pixel-noise σ: finite, ≥ 0 and ≤ MAX_NOISE_PX (px)."""
+    if isinstance(sigma_px, bool):
+        raise InvalidInputError(f"pixel noise σ must be a number, got {sigma_px!r}")
     try:
         s = float(sigma_px)
     except (TypeError, ValueError):
         raise InvalidInputError(f"pixel noise σ must be a number, got {sigma_px!r}") from None
     if not (math.isfinite(s) and s >= 0.0):
         raise InvalidInputError(f"pixel noise σ must be finite and ≥ 0 px, got {sigma_px}")
+    if s > MAX_NOISE_PX:
+        raise InvalidInputError(
+            f"pixel noise σ = {sigma_px:g} px is larger than any image "
+            f"(at most {MAX_NOISE_PX:g} px)"
+        )
     return s
 
 

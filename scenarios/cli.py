@@ -18,6 +18,7 @@ from pathlib import Path
 from controllers.depth import ConstantDepth, PerturbedDepth, ScaledDepth
 from controllers.errors import ConfigurationError, IBVSError
 from controllers.ibvs import ConstantGain, InteractionChoice
+from controllers.sensors import check_noise
 from scenarios.runner import DEFAULT_OUT, RunOptions, run
 from scenarios.scenario import Scenario
 
@@ -175,8 +176,8 @@ def options_from_args(args: argparse.Namespace) -> RunOptions:
         raise ConfigurationError(f"--steps must be ≥ 1, got {args.steps}")
     if args.image_every < 1:
         raise ConfigurationError(f"--image-every must be ≥ 1, got {args.image_every}")
-    if args.noise is not None and not (math.isfinite(args.noise) and args.noise >= 0):
-        raise ConfigurationError(f"--noise must be finite and ≥ 0 px, got {args.noise}")
+    if args.noise is not None:
+        check_noise(args.noise)  # finite, ≥ 0 and not beyond any image
     return RunOptions(
         out=check_out_dir(args.out),
         steps=args.steps,
