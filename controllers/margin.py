@@ -50,7 +50,7 @@ from controllers.stability import q11_matrix, routh_hurwitz_stable, sufficient_c
 #: Up to this many points the Lyapunov test enumerates the 2ⁿ⁻¹ vertex pairs exactly.
 MAX_VERTEX_POINTS = 18
 #: Largest ρ searched: γ_i = 1 ± ρ must stay > 0.
-RHO_CAP = 1.0 - 1e-9
+RHO_CAP = 1.0 - 1e-6
 
 
 @dataclass(frozen=True, eq=False)
