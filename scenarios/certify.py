@@ -376,7 +376,42 @@ def run_certified(scn: Scenario, opts: RunOptions | None = None) -> CertifiedRun
         (out / f"{scn.name}.certify.json").write_text(
             json.dumps(_strict(run.summary()), indent=1, allow_nan=False)
         )
+        if opts.record:
+            write_recording(run, out / f"{scn.name}.certify.rrd")
     return run
+
+
+def write_recording(run: CertifiedRun, path: Path) -> Path:
+    """A small Rerun recording of the certification (its own file beside the servo's): per
+    check, the estimated and true depths with their bounds, the certified margin and the worst
+    bound, a "certified" event; then the servo's ‖p − p*‖. Timeline "view" (exploration) and
+    "step" (servo)."""
+    import rerun as rr
+
+    rec = rr.RecordingStream(f"certify_{run.scenario}")
+    rec.save(str(path))
+    for c in run.checks:
+        rec.set_time("view", sequence=c.view)
+        for i, (zh, b, zt) in enumerate(zip(c.z_hat, c.bounds, run.z_star)):
+            b = min(float(b), 1.0)
+            rec.log(f"estimation/depth/{i}/estimate", rr.Scalars(float(zh)))
+            rec.log(f"estimation/depth/{i}/true", rr.Scalars(float(zt)))
+            # |ẑ/z − 1| ≤ b  ⇔  z ∈ [ẑ/(1 + b), ẑ/(1 − b)]
+            rec.log(f"estimation/depth/{i}/bound_low", rr.Scalars(float(zh) / (1 + b)))
+            rec.log(f"estimation/depth/{i}/bound_high", rr.Scalars(float(zh) / max(1 - b, 1e-3)))
+        rec.log("estimation/certificate/margin", rr.Scalars(c.certificate.margin))
+        rec.log("estimation/certificate/paper_margin", rr.Scalars(c.certificate.paper_margin))
+        rec.log("estimation/certificate/worst_bound", rr.Scalars(min(c.certificate.worst_bound, 1)))
+        if c.view == run.certified_view:
+            rec.log("estimation/events", rr.TextLog(f"certified at view {c.view}", level="INFO"))
+    if run.certified_view is None:
+        rec.log("estimation/events", rr.TextLog(run.reason, level="WARN"))
+    if run.result is not None:
+        for k, fe in enumerate(run.result.trace.feature_error_px):
+            rec.set_time("step", sequence=k)
+            rec.log("servo/feature_error_px", rr.Scalars(float(fe)))
+    rec.flush()
+    return path
 
 
 def _strict(x):

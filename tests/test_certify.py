@@ -51,6 +51,11 @@ def test_refused_noise_level_ends_not_certified_without_servoing(tmp_path):
     assert r.final.certificate.worst_bound > r.final.certificate.margin
     assert "not certified" in r.reason
     assert (tmp_path / "rescue_refused.certify.json").is_file()
+    from scenarios.recording import entity_paths
+
+    paths = entity_paths(tmp_path / "rescue_refused.certify.rrd")
+    assert "/estimation/certificate/margin" in paths and "/estimation/events" in paths
+    assert "/estimation/depth/0/bound_low" in paths
 
 
 def test_online_rescue_certifies_and_converges_ideal_features():
