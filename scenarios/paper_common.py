@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.errors import ConfigurationError
 from controllers.outcome import DEPARTURE_FACTOR, OutcomeCriteria
 from controllers.outcome import departure_iteration as outcome_departure
 from controllers.paper import PaperLayout
@@ -73,38 +74,15 @@ def _default(o):
     raise TypeError(f"not JSON serializable: {type(o)}")
 
 
-def log_run_rrd(run: FreeCameraRun, path: Path, name: str) -> None:
-    """Write a run as a Rerun recording: scalars under free_camera/<name>/… per iteration."""
-    import rerun as rr
+def log_run_rrd(run: FreeCameraRun, path: Path, name: str, scene: FreeCameraScene) -> Path:
+    """Write a run as a Rerun recording through the project's one recorder and layout
+    (scenarios.recording.record_result): timeline ``step``, mm and degrees, the recording
+    named ``name``, the events and the outcome at their steps; no robot."""
+    from scenarios.recording import record_result
 
-    rec = rr.RecordingStream(f"ibvs_free_camera_{name}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec.save(str(path))
-    ks = np.arange(run.iterations)
-    idx = [rr.TimeColumn("iteration", sequence=ks)]
-    base = f"free_camera/{name}"
-    series = {
-        "velocity/nu_x": run.v[:, 0],
-        "velocity/nu_y": run.v[:, 1],
-        "velocity/nu_z": run.v[:, 2],
-        "velocity/omega_x": run.v[:, 3],
-        "velocity/omega_y": run.v[:, 4],
-        "velocity/omega_z": run.v[:, 5],
-        "error/translation/x": run.translation[:, 0],
-        "error/translation/y": run.translation[:, 1],
-        "error/translation/z": run.translation[:, 2],
-        "error/rotation/ux_theta": run.thetau[:, 0],
-        "error/rotation/uy_theta": run.thetau[:, 1],
-        "error/rotation/uz_theta": run.thetau[:, 2],
-        "error/features_px": run.feature_error_px,
-        "error/task_norm": np.linalg.norm(run.e, axis=1),
-        "min_depth": run.min_depth,
-    }
-    for i in range(run.e.shape[1]):
-        series[f"task/e_{i}"] = run.e[:, i]
-    for key, vals in series.items():
-        rec.send_columns(f"{base}/{key}", indexes=idx, columns=rr.Scalars.columns(scalars=vals))
-    rec.flush()
+    if run.result is None:
+        raise ConfigurationError(f"run {name!r} carries no servo result to record")
+    return record_result(run.result, path, name, (scene.width, scene.height), scene.points)
 
 
 def plot_run(ax_row, run: FreeCameraRun, title: str) -> None:
