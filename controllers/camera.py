@@ -124,7 +124,10 @@ def _as_points(points: np.ndarray, name: str) -> np.ndarray:
 
 def pixels_to_normalized(pixels: np.ndarray, K: np.ndarray) -> np.ndarray:
     """m = K⁻¹ p (eq. 2): pixel points (..., 2) → normalized coordinates (..., 2)."""
-    return apply_normalizing_map(_as_points(pixels, "pixels"), normalizing_map(K))  # checks K
+    Ab = normalizing_map(K)  # checks K
+    with np.errstate(over="ignore", invalid="ignore"):
+        m = apply_normalizing_map(_as_points(pixels, "pixels"), Ab)
+    return _finite_result(m, "K⁻¹p")
 
 
 def normalizing_map(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +150,18 @@ def apply_normalizing_map(p: np.ndarray, Ab: tuple[np.ndarray, np.ndarray]) -> n
 
 def normalized_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     """p = K m (eq. 2): normalized coordinates (..., 2) → pixels (..., 2)."""
-    return _apply_K(_as_points(points, "normalized points"), as_intrinsics_matrix(K))
+    K = as_intrinsics_matrix(K)
+    with np.errstate(over="ignore", invalid="ignore"):
+        p = _apply_K(_as_points(points, "normalized points"), K)
+    return _finite_result(p, "K m")
+
+
+def _finite_result(a: np.ndarray, name: str) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        from controllers.errors import IllConditionedError
+
+        raise IllConditionedError(f"{name} overflows double precision (check the units)")
+    return a
 
 
 def _apply_K(m: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -197,7 +197,7 @@ class PerturbedDepth:
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
             raise InvalidInputError(f"number of points n must be an integer ≥ 1, got {n!r}")
         seed = check_seed(seed)
-        bound = _number(bound, "perturbation bound")
+        bound = _number(bound, "perturbation bound") + 0.0  # −0.0 is 0
         if not (0.0 <= bound < 1.0):
             raise InvalidInputError(f"perturbation bound must be in [0, 1), got {bound}")
         rng = np.random.default_rng(seed)

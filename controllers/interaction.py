@@ -23,6 +23,8 @@ from controllers.errors import (
 )
 
 MIN_POINTS = 3
+#: normalized coordinates beyond this (a ray 89.99994° off the axis) are refused by the analysis
+MAX_NORMALIZED = 1e6
 
 
 def as_real(x, name: str) -> np.ndarray:
@@ -161,7 +163,27 @@ def interaction_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
         raise ShapeMismatchError(
             f"batch axes of s {s.shape} and z {z.shape} do not broadcast"
         ) from None
-    return interaction_matrix_unchecked(s, z)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        L = interaction_matrix_unchecked(s, z)
+    if not np.all(np.isfinite(L)):
+        raise _overflow(s, z)
+    return L
+
+
+def _overflow(s, z) -> IllConditionedError:
+    return IllConditionedError(
+        f"L(z, s) overflows double precision: |s| up to {float(np.max(np.abs(s))):.3g}, Z from "
+        f"{float(np.min(z)):.3g} to {float(np.max(z)):.3g} (check the units: normalized "
+        "coordinates and metres)"
+    )
+
+
+def check_magnitude(s: np.ndarray, name: str = "s") -> np.ndarray:
+    """Normalized coordinates within ±MAX_NORMALIZED (else IllConditionedError: pixels where
+    normalized coordinates are expected?); returns s."""
+    if s.size and not float(np.max(np.abs(s))) <= MAX_NORMALIZED:
+        raise diagnose_rank(s, np.ones(s.shape[:-1]), None)
+    return s
 
 
 def checked_pseudo_inverse(s: np.ndarray, z: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
@@ -169,8 +191,13 @@ def checked_pseudo_inverse(s: np.ndarray, z: np.ndarray, rcond: float = 1e-10) -
     coincident points (DegenerateLayoutError), or magnitudes that make a fine layout
     ill-conditioned (IllConditionedError: pixels given as normalized coordinates, depths in
     other units than the layout)."""
+    check_magnitude(s)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        L = interaction_matrix_unchecked(s, z)
+    if not np.all(np.isfinite(L)):
+        raise _overflow(s, z)
     try:
-        return pseudo_inverse(interaction_matrix_unchecked(s, z), rcond)
+        return pseudo_inverse(L, rcond)
     except DegenerateLayoutError as exc:
         raise diagnose_rank(s, z, exc) from None
 
@@ -178,10 +205,10 @@ def checked_pseudo_inverse(s: np.ndarray, z: np.ndarray, rcond: float = 1e-10) -
 def diagnose_rank(s: np.ndarray, z: np.ndarray, exc: Exception) -> InvalidInputError:
     """Why L(z, s) is rank deficient: the layout itself, or its magnitudes (see above)."""
     big = float(np.max(np.abs(s)))
-    if big > 1e3:
+    if big > 1e3 or exc is None:
         return IllConditionedError(
             f"normalized image coordinates reach |s| = {big:.3g} (a ray at "
-            f"{np.degrees(np.arctan(big)):.4f}° off the optical axis): L is ill-conditioned; "
+            f"{np.degrees(np.arctan(big)):.5f}° off the optical axis): L is ill-conditioned; "
             "pixels where normalized coordinates are expected? (m = K⁻¹p)"
         )
     try:
@@ -209,7 +236,8 @@ def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     if not (isinstance(rcond, numbers.Real) and 0 < rcond < 1):
         raise InvalidInputError(f"rcond must be a number in (0, 1), got {rcond!r}")
     U, sv, Vt = np.linalg.svd(L, full_matrices=False)
-    ratio = sv[..., -1] / sv[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = sv[..., -1] / sv[..., 0]
     if np.any(~(ratio > rcond)):
         raise DegenerateLayoutError(
             "the interaction matrix is rank deficient (σ_min/σ_max = "

@@ -9,6 +9,8 @@ negative real part, Routh–Hurwitz, section III-A.1), UNSTABLE (1) or DISCARDED
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from controllers.camera import as_intrinsics_matrix, pixels_to_normalized
@@ -25,6 +27,7 @@ from controllers.interaction import (
     as_index,
     as_points,
     as_real,
+    check_magnitude,
     checked_pseudo_inverse,
 )
 from controllers.stability import (
@@ -60,9 +63,11 @@ def _setup(pixels, K, n, d, theta_hat, phi_hat):
         raise ShapeMismatchError(f"pixels must be (n, 2), got {p.shape}")
     s = pixels_to_normalized(p, as_intrinsics_matrix(K))
     n = as_real(n, "n")
-    if n.shape != (3,) or not abs(np.linalg.norm(n) - 1.0) < 1e-3:
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = float(np.linalg.norm(n)) if n.shape == (3,) else math.nan
+    if not abs(norm - 1.0) < 1e-3:
         raise InvalidInputError(f"n must be a unit 3-vector, got {n}")
-    n = n / np.linalg.norm(n)
+    n = n / norm
     d = _positive_number(d, "plane distance d")
     z = planar_depths(s, n, d)
     if np.any(~(z > 0)):
@@ -235,7 +240,7 @@ def delta_region_exact(s_star, z_hat, j: int, deltas: np.ndarray) -> np.ndarray:
 
     ψ_i = 1 + δ_i, ψ_j = 1; Γ ∝ diag(ψ) so the true depths are Z_i = Ẑ_i/ψ_i (up to scale).
     """
-    s = as_points(s_star, "s_star")
+    s = check_magnitude(as_points(s_star, "s_star"), "s_star")
     if s.ndim != 2:
         raise ShapeMismatchError(f"s_star must be one layout (n, 2), got {s.shape}")
     n = s.shape[0]
@@ -271,7 +276,7 @@ def sufficient_blocks(s_star, z_hat) -> np.ndarray:
     """P_i = Â_i^\\ Â_i (n, 3, 3), section III-A.2: Â_i the 2×3 block of point i of Â = A(ẑ, s*),
     Â_i^\\ its 3×2 block of Â^\\ (the first three rows of L̂⁺). Σ_i P_i = I and
     μ_i = ‖P_i‖₂ (eq. 11). One layout (n, 2) normalized, ẑ (n,)."""
-    s = as_points(s_star, "s_star")
+    s = check_magnitude(as_points(s_star, "s_star"), "s_star")
     if s.ndim != 2:
         raise ShapeMismatchError(f"s_star must be one layout (n, 2), got {s.shape}")
     n = s.shape[0]

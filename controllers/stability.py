@@ -39,6 +39,7 @@ from controllers.interaction import (
     as_index,
     as_points,
     as_real,
+    check_magnitude,
     checked_pseudo_inverse,
     interaction_matrix_unchecked,
 )
@@ -46,10 +47,12 @@ from controllers.interaction import (
 #: ẑ/z ratios γ_i are refused outside [1/GAMMA_RANGE, GAMMA_RANGE]: the eigenvalues of Q ∝ γ
 #: would then sit below what a 6×6 eigen-decomposition resolves in double precision.
 GAMMA_RANGE = 1e8
+#: the largest ratio of the depths of one layout (max Z / min Z) the analysis accepts
+DEPTH_SPREAD = 1e12
 
 
 def _inputs(s_star, z, z_hat):
-    s = as_points(s_star, "s_star")
+    s = check_magnitude(as_points(s_star, "s_star"), "s_star")
     n = s.shape[-2]
     z, z_hat = as_depths(z, n, "z"), as_depths(z_hat, n, "z_hat")
     _check_ratios(z, z_hat)
@@ -64,6 +67,12 @@ def _check_ratios(z, z_hat) -> None:
             raise IllConditionedError(
                 f"{name} spans {float(np.min(a)):.3g} to {float(np.max(a)):.3g}: outside the "
                 "normal range of double precision (check the units)"
+            )
+        if a.size and np.any(np.max(a, axis=-1) > DEPTH_SPREAD * np.min(a, axis=-1)):
+            raise IllConditionedError(
+                f"{name} spans {float(np.min(a)):.3g} to {float(np.max(a)):.3g} within one "
+                f"layout (a ratio above {DEPTH_SPREAD:.0e}): L cannot be resolved in double "
+                "precision (check the units)"
             )
     with np.errstate(over="ignore", under="ignore"):
         g = z_hat / z
@@ -87,13 +96,13 @@ def _with_intrinsics(s_star, K, K_hat):
     if K is None:
         if K_hat is not None:
             raise InvalidInputError("K_hat given without K: pass the true K as well")
-        s = as_points(s_star, "s_star")
+        s = check_magnitude(as_points(s_star, "s_star"), "s_star")
         return s, s, None
     K = as_intrinsics_matrix(K, "K")
     K_hat = K if K_hat is None else as_intrinsics_matrix(K_hat, "K_hat")
     p = as_points(s_star, "s_star (pixels)")
-    s = pixels_to_normalized(p, K)
-    s_hat = pixels_to_normalized(p, K_hat)
+    s = check_magnitude(pixels_to_normalized(p, K), "K⁻¹p")
+    s_hat = check_magnitude(pixels_to_normalized(p, K_hat), "K̂⁻¹p")
     H = (np.linalg.inv(K_hat) @ K)[:2, :2]
     return s, s_hat, H
 
@@ -235,7 +244,7 @@ class SufficientCondition:
 
 def sufficient_mu(s_star, z_hat) -> np.ndarray:
     """μ_i = ‖Â_i^\\ Â_i‖₂ for Â = A(ẑ, s*) (section III-A.2), batched; shape (..., n)."""
-    s = as_points(s_star, "s_star")
+    s = check_magnitude(as_points(s_star, "s_star"), "s_star")
     n = s.shape[-2]
     z_hat = as_depths(z_hat, n, "z_hat")
     _check_ratios(z_hat, z_hat)
