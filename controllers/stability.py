@@ -68,7 +68,7 @@ def _check_ratios(z, z_hat) -> None:
                 f"{name} spans {float(np.min(a)):.3g} to {float(np.max(a)):.3g}: outside the "
                 "normal range of double precision (check the units)"
             )
-        if a.size and np.any(np.max(a, axis=-1) > DEPTH_SPREAD * np.min(a, axis=-1)):
+        if a.size and np.any(np.max(a, axis=-1) / DEPTH_SPREAD > np.min(a, axis=-1)):
             raise IllConditionedError(
                 f"{name} spans {float(np.min(a)):.3g} to {float(np.max(a)):.3g} within one "
                 f"layout (a ratio above {DEPTH_SPREAD:.0e}): L cannot be resolved in double "
