@@ -86,7 +86,10 @@ def log_run_rrd(run: FreeCameraRun, path: Path, name: str, scene: FreeCameraScen
 
 
 def plot_run(ax_row, run: FreeCameraRun, title: str) -> None:
-    """Four panels like the paper's Figs. 3–4: ν (mm/s), ω (deg/s), t (mm), θu (deg)."""
+    """Four panels like the paper's Figs. 3–4: ν (mm/s), ω (deg/s), t (mm), θu (deg), x y z in
+    the project's colours (scenarios.figures.XYZ), against the iteration."""
+    from scenarios import figures as fg
+
     ks = np.arange(run.iterations)
     panels = [
         (1e3 * run.v[:, :3], ["ν_x", "ν_y", "ν_z"], "translation velocity (mm/s)"),
@@ -96,9 +99,10 @@ def plot_run(ax_row, run: FreeCameraRun, title: str) -> None:
     ]
     for ax, (data, labels, ylabel) in zip(ax_row, panels):
         for j in range(3):
-            ax.plot(ks, data[:, j], label=labels[j], lw=1)
-        ax.set_xlabel("iterations number")
-        ax.set_ylabel(ylabel, fontsize=8)
-        ax.legend(fontsize=7)
+            ax.plot(ks, data[:, j], label=labels[j], lw=1.2, color=fg.XYZ[j])
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=9, loc="best", handlelength=1.2)
         ax.grid(alpha=0.3)
-    ax_row[0].set_title(title, fontsize=9, loc="left")
+    if title:
+        ax_row[0].set_title(title, loc="left")
