@@ -329,8 +329,12 @@ class _CarriedStart:
 
 
 # --- one run -------------------------------------------------------------------------------
-def run_certified(scn: Scenario, opts: RunOptions | None = None) -> CertifiedRun:
-    """Certify-then-servo of one scenario (module docstring); writes its JSON when ``opts.out``."""
+def run_certified(scn: Scenario, opts: RunOptions | None = None, servo_depth=None) -> CertifiedRun:
+    """Certify-then-servo of one scenario (module docstring); writes its JSON when ``opts.out``.
+
+    ``servo_depth``: servo with this depth model instead of the certified estimate (e.g. the
+    exact depths: the reference that measures the rendered-detection floor from the same
+    start); the exploration and the certificate are unchanged."""
     opts = RunOptions() if opts is None else opts
     plan = scn.estimation
     if not isinstance(plan, ExplorationPlan):
@@ -356,7 +360,7 @@ def run_certified(scn: Scenario, opts: RunOptions | None = None) -> CertifiedRun
             outcome = Outcome.NOT_CERTIFIED
         else:
             T_end = known_pose(rig, frame)
-            depth = _servo_source(scn, source, est, T_end)
+            depth = _servo_source(scn, source, est, T_end) if servo_depth is None else servo_depth
             setup2 = prepare(
                 rig, sensor, depth, scn.law, rule, scn.T_world_cam_star, frame.T_world_cam, K_hat
             )

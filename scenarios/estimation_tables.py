@@ -5,7 +5,8 @@ All runs are pure numpy on the free camera (exact known poses, Gaussian pixel no
 measured points, seeded), except the peer, which runs in its isolated environment
 (scenarios/peers/mvtb.py). One command:
 
-    uv run scenarios/estimation_tables.py [--layouts N] [--trials N] [--no-peer] [--readme]
+    uv run scenarios/estimation_tables.py [--layouts N] [--trials N] [--seeds N] [--no-peer]
+        [--no-robot] [--readme]
 
 ``--readme`` writes the headline block "estimation" into README.md and the long tables into
 docs/estimation.md (block "estimation-tables").
@@ -233,7 +234,65 @@ def peer_table(steps: int = 60) -> dict:
     }
 
 
-# --- text ---------------------------------------------------------------------------------
+# --- the rescue on the Panda (rendered features) -------------------------------------------
+RESCUES = ("rescue_offline", "rescue_online", "rescue_planar", "rescue_refused")
+
+
+def rescue_table() -> list[dict]:
+    """The rescue files with rendered features, and the offline one servoed with the exact
+    depths from the same start (the rendered-detection floor of the pose error)."""
+    from controllers.depth import ExactDepth
+    from scenarios.certify import run_certified
+    from scenarios.runner import RunOptions
+    from scenarios.scenario_file import load_case
+
+    rows = []
+    for name, exact in [(n, False) for n in RESCUES] + [("rescue_offline", True)]:
+        r = run_certified(load_case(name), RunOptions(), ExactDepth() if exact else None)
+        c = r.final
+        row = {
+            "name": name + (" (servo with exact z)" if exact else ""),
+            "guess_max_real": r.guess.max_real,
+            "certified": r.certified,
+            "baseline_mm": 1e3 * c.baseline_m,
+            "worst_bound": c.certificate.worst_bound,
+            "margin": c.certificate.margin,
+            "sigma_px": c.sigma_px,
+            "outcome": r.outcome.value,
+            "tail_mm": float("nan"),
+            "tail_deg": float("nan"),
+        }
+        if r.result is not None and r.result.iterations > 50:
+            tr = r.result.trace
+            row["tail_mm"] = 1e3 * float(np.linalg.norm(tr.translation_error[-50:], axis=1).max())
+            row["tail_deg"] = float(
+                np.degrees(np.linalg.norm(tr.rotation_error[-50:], axis=1).max())
+            )
+        rows.append(row)
+    return rows
+
+
+def rescue_lines(rows: list[dict]) -> list[str]:
+    lines = [
+        "Certify-then-servo on the Panda with rendered features (`uv run "
+        "scenarios/certify.py scenarios/cases/rescue_*.toml`, seed 0):",
+        "",
+        "| scenario | guess: max Re eig Q | certified | motion (mm) | worst bound | "
+        "certified margin | σ̂ (px) | outcome | pose error, last 50 steps (mm, °) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        sig = "—" if not np.isfinite(r["sigma_px"]) else f"{r['sigma_px']:.3f}"
+        tail = "—" if not np.isfinite(r["tail_mm"]) else f"{r['tail_mm']:.2f}, {r['tail_deg']:.3f}"
+        lines.append(
+            f"| {r['name']} | {r['guess_max_real']:+.4f} | {'yes' if r['certified'] else 'no'} "
+            f"| {r['baseline_mm']:.0f} | {min(r['worst_bound'], 9.99):.4f} | "
+            f"{r['margin']:.4f} | {sig} | {r['outcome']} | {tail} |"
+        )
+    return lines
+
+
+# --- text ---
 def _f(x: float) -> str:
     return "—" if not np.isfinite(x) else f"{x:.2e}"
 
@@ -336,6 +395,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trials", type=int, default=1000, help="coverage trials per σ")
     ap.add_argument("--seeds", type=int, default=20, help="seeds per cell of the other tables")
     ap.add_argument("--no-peer", action="store_true", help="skip the peer (needs its env)")
+    ap.add_argument("--no-robot", action="store_true", help="skip the Panda rescue runs")
     ap.add_argument("--readme", action="store_true", help="write the README and docs blocks")
     args = ap.parse_args(argv)
     if min(args.layouts, args.trials, args.seeds) < 1:
@@ -351,6 +411,7 @@ def main(argv=None) -> int:
     err = error_table(args.seeds)
     cov = coverage_table(args.trials)
     motion = motion_table(args.seeds)
+    rescue = [] if args.no_robot else rescue_table()
     long = "\n".join(
         [
             *_margin_lines(margin),
@@ -364,6 +425,8 @@ def main(argv=None) -> int:
             *peer_lines(peer),
         ]
     )
+    if rescue:
+        long += "\n\n" + "\n".join(rescue_lines(rescue))
     head = headline(margin, err, cov, motion, peer)
     print(long + "\n\n" + head)
     if args.readme:
