@@ -138,3 +138,14 @@ def test_online_filter_converges_and_its_bounds_cover():
     assert err.max() < 2e-3
     assert np.all(err <= state.memo.bounds)
     assert state.memo.certificate is not None and state.memo.certificate.holds
+
+
+def test_tables_script_pieces_hold_their_numbers():
+    from scenarios.estimation_tables import coverage_table, error_lines, error_table, margin_table
+
+    a = margin_table(6)["rows"]
+    assert np.all(a[:, 1] >= 1.0) and np.all(a[:, 2] <= 1.0)  # upper ≥ lower ≥ paper
+    assert all(v[0] >= 0.9 for v in coverage_table(10).values())
+    err = error_table(1)
+    assert err[(0.0, 0.05)][0] < 1e-9 and err[(1.0, 0.01)][0] > err[(1.0, 0.1)][0]
+    assert error_lines(err)[2].startswith("| σ (px) | 10 mm")
