@@ -125,23 +125,23 @@ def run_all(step_deg: float = 0.5, points: np.ndarray = POINTS) -> dict:
     return out
 
 
-def plot_maps(points: np.ndarray, maps: dict, res: dict, path: Path, suptitle: str = "") -> None:
+def plot_maps(points: np.ndarray, maps: dict, res: dict, path: Path, suptitle: str = "") -> Path:
     """Paper-style figure: per layout the image points (left) and the map (right): θ̂
-    vertical, φ̂ horizontal, green stable / red unstable / blue discarded, + the true normal."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
+    vertical, φ̂ horizontal, in the project's colour code (scenarios.figures), the true normal
+    (+) and the column φ̂ = 0, where n̂ = (0, 0, 1) whatever θ̂ (dashed)."""
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
-    cmap = ListedColormap(["#2ca02c", "#d62728", "#1f77b4"])
-    fig, axes = plt.subplots(4, 2, figsize=(9, 18))
+    from scenarios import figures as fg
+
+    fg.style()
+    import matplotlib.pyplot as plt
+
+    kinds = ("stable", "unstable", "discarded")
+    fig, axes = plt.subplots(4, 2, figsize=(11, 20), layout="constrained")
     for row, (name, k) in enumerate(LAYOUTS.items()):
         ax = axes[row, 0]
         P = points[:k]
-        ax.scatter(P[:, 0], P[:, 1], c="k", s=12)
+        ax.scatter(P[:, 0], P[:, 1], c="k", s=16)
         for i, (u, v) in enumerate(P):
             ax.annotate(str(i + 1), (u, v), textcoords="offset points", xytext=(4, 4))
         ax.set_xlim(0, 500)
@@ -153,39 +153,34 @@ def plot_maps(points: np.ndarray, maps: dict, res: dict, path: Path, suptitle: s
         ax = axes[row, 1]
         ax.imshow(
             maps[name],
-            cmap=cmap,
+            cmap=fg.region_cmap(kinds),
             vmin=0,
             vmax=2,
             origin="lower",
             extent=(-90, 90, -90, 90),
             interpolation="nearest",
         )
-        ax.plot([30], [0], "k+", ms=12, mew=2)
+        ax.axvline(0.0, color="k", ls="--", lw=1.2)
+        ax.plot([30], [0], "k+", ms=14, mew=2.5)
         f = res["layouts"][name]
         ax.set_title(
             f"({'bdfh'[row]}) stable {100 * f['stable']:.1f} %, unstable "
-            f"{100 * f['unstable']:.1f} %, discarded {100 * f['discarded']:.1f} %\n"
+            f"{100 * f['unstable']:.1f} %,\nnot physical {100 * f['discarded']:.1f} %; "
             f"n̂ = (0, 0, 1): {f['fronto_parallel_guess']}",
-            fontsize=8,
+            fontsize=11,
         )
         ax.set_xlabel("φ̂ (deg)")
         ax.set_ylabel("θ̂ (deg)")
-    axes[0, 1].legend(
-        handles=[
-            Patch(color="#2ca02c", label="stable"),
-            Patch(color="#d62728", label="unstable"),
-            Patch(color="#1f77b4", label="discarded (Ẑ ≤ 0)"),
-            Line2D([], [], color="k", marker="+", ls="", ms=10, label="true n"),
-        ],
-        fontsize=7,
-        loc="lower left",
+    extra = [
+        Line2D([], [], color="k", marker="+", ls="", ms=10, mew=2, label="true n (θ = 0, φ = 30°)"),
+        Line2D([], [], color="k", ls="--", label="φ̂ = 0: n̂ = (0, 0, 1) for every θ̂"),
+    ]
+    fg.region_legend(
+        axes[0, 1], kinds, extra, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=1
     )
     if suptitle:
-        fig.suptitle(suptitle, fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 0.985))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+        fig.suptitle(suptitle)
+    return fg.save(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

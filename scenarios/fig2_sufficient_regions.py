@@ -334,13 +334,10 @@ def run_all(res2: int = 301, res3: int = 121, seed: int = SEED) -> dict:
 
 
 def _save(fig, path: Path) -> Path:
-    """Lay out, write (80 dpi) and close a figure; return its path."""
-    import matplotlib.pyplot as plt
+    """Write (scenarios.figures.DPI) and close a figure; return its path."""
+    from scenarios import figures as fg
 
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return fg.save(fig, path)
 
 
 def _draw_layout(ax, lay, j: int) -> None:
@@ -353,7 +350,7 @@ def _draw_layout(ax, lay, j: int) -> None:
             (u, v),
             xytext=(4, 4),
             textcoords="offset points",
-            fontsize=8,
+            fontsize=10,
         )
     ax.set_xlim(0, 500)
     ax.set_ylim(500, 0)
@@ -362,51 +359,65 @@ def _draw_layout(ax, lay, j: int) -> None:
     ax.set_ylabel("v (px)")
 
 
-def _plot(res: dict, out_dir: Path) -> list[Path]:
-    import matplotlib
+KINDS = ("unstable", "stable", "sufficient", "discarded")
+DELTA_TEXT = (
+    "δ_i = ψ_i − 1 with ψ_i = (Ẑ_i/Z_i) / (Ẑ_j/Z_j): the error of point i's assumed depth\n"
+    "relative to that of the reference point j (δ = 0: every depth right up to one common scale)"
+)
 
-    matplotlib.use("Agg")
+
+def _region_image(g1, g2, exact, suff, delta3=None) -> np.ndarray:
+    """Class of each cell (index into KINDS): sufficient ⊂ stable, else unstable, and not
+    physical where some δ_i ≤ −1 (ψ_i ≤ 0)."""
+    G1, G2 = np.meshgrid(g1, g2, indexing="ij")
+    bad = (G1 <= -1.0) | (G2 <= -1.0) | (delta3 is not None and delta3 <= -1.0)
+    return np.where(suff, 2, np.where(exact, 1, np.where(bad, 3, 0))).T
+
+
+def _draw_region(ax, g1, g2, exact, suff, title, lab, mu_o, delta3=None) -> None:
+    """A δ-slice over the box, with an inset zoomed on the polytope (|δ_i| ≤ 1.3/μ_i) where
+    "sufficient ⊂ exact" can be seen."""
+    from scenarios import figures as fg
+
+    img = _region_image(g1, g2, exact, suff, delta3)
+    kw = dict(cmap=fg.region_cmap(KINDS), vmin=0, vmax=3, interpolation="nearest")
+    ax.imshow(img, origin="lower", extent=(g1[0], g1[-1], g2[0], g2[-1]), aspect="auto", **kw)
+    ax.contour(g1, g2, suff.T.astype(float), levels=[0.5], colors="w", linewidths=1.0)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_xlabel(f"δ{lab[0]}")
+    ax.set_ylabel(f"δ{lab[1]}")
+    ax.set_title(title, fontsize=11)
+    zx, zy = 1.3 / mu_o[0], 1.3 / mu_o[1]
+    if zx > 0.3 * g1[-1] and zy > 0.3 * g2[-1]:
+        return  # the polytope is already large in the panel: no zoom needed
+    ins = ax.inset_axes([0.56, 0.56, 0.42, 0.42])
+    ins.imshow(img, origin="lower", extent=(g1[0], g1[-1], g2[0], g2[-1]), aspect="auto", **kw)
+    ins.contour(g1, g2, suff.T.astype(float), levels=[0.5], colors="w", linewidths=1.0)
+    ins.set_xlim(-zx, zx)
+    ins.set_ylim(-zy, zy)
+    ins.tick_params(labelsize=8)
+    ins.set_title("zoom", fontsize=9, pad=2)
+    ax.indicate_inset_zoom(ins, edgecolor="k")
+
+
+def _plot(res: dict, out_dir: Path) -> list[Path]:
+    from scenarios import figures as fg
+
+    fg.style()
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
 
     regions, lays = res["_regions"], res["_layouts"]
     paths = []
-
-    def draw(ax, g1, g2, exact, suff, title, lab):
-        img = np.where(suff, 2, np.where(exact, 1, 0)).T
-        from matplotlib.colors import ListedColormap
-
-        ax.imshow(
-            img,
-            origin="lower",
-            extent=(g1[0], g1[-1], g2[0], g2[-1]),
-            cmap=ListedColormap(["#f2f2f2", "#9fd39f", "#1f5fbf"]),
-            vmin=0,
-            vmax=2,
-            aspect="auto",
-            interpolation="nearest",
-        )
-        ax.contour(g1, g2, suff.T.astype(float), levels=[0.5], colors="k", linewidths=1.0)
-        ax.axhline(0, color="grey", lw=0.5)
-        ax.axvline(0, color="grey", lw=0.5)
-        ax.set_xlabel(f"δ{lab[0]}")
-        ax.set_ylabel(f"δ{lab[1]}")
-        ax.set_title(title, fontsize=8)
-
-    legend = [
-        Patch(color="#1f5fbf", label="sufficient Σμ|δ| < 1 (eq. 11)"),
-        Patch(color="#9fd39f", label="exact (Routh–Hurwitz) only"),
-        Patch(color="#f2f2f2", label="unstable / δ ≤ −1"),
-    ]
-    fig, axes = plt.subplots(2, 2, figsize=(10, 9))
+    fig, axes = plt.subplots(2, 2, figsize=(12, 11.5), layout="constrained")
     for col, key in enumerate(("hand_3", "search_3")):
         r, lay = regions[key], lays[key]
         ax = axes[0, col]
         _draw_layout(ax, lay, r["j"])
-        ax.set_title(f"({'ab'[col]}) {key}: 3 image points", fontsize=9)
+        ax.set_title(f"({'ab'[col]}) {key}: 3 image points, reference j = {r['j'] + 1}")
         lab = [i + 1 for i in range(3) if i != r["j"]]
         mo = r["mu_others"]
-        draw(
+        _draw_region(
             axes[1, col],
             *r["grid"],
             r["exact"],
@@ -414,33 +425,38 @@ def _plot(res: dict, out_dir: Path) -> list[Path]:
             f"μ{lab[0]} = {mo[0]:.4f}, μ{lab[1]} = {mo[1]:.4f} (paper 0.1861, 0.2188)\n"
             f"exact / sufficient area = {'' if r['bounded'] else '≥ '}{r['area_ratio']:.2f}",
             lab,
+            mo,
         )
-    axes[1, 1].legend(handles=legend, fontsize=7, loc="lower right")
+    fig.suptitle(DELTA_TEXT, fontsize=11)
+    fg.region_legend(axes[1, 1], KINDS, loc="lower left", fontsize=9)
     paths.append(_save(fig, out_dir / "fig2_three_points.png"))
 
-    fig, axes = plt.subplots(2, 4, figsize=(16, 8))
+    fig, axes = plt.subplots(2, 4, figsize=(20, 10), layout="constrained")
     for row, key in enumerate(("hand_4", "search_4")):
         r, lay = regions[key], lays[key]
         ax = axes[row, 0]
         _draw_layout(ax, lay, r["j"])
         mo = r["mu_others"]
         ax.set_title(
-            f"{key}: 4 points, μ = {', '.join(f'{m:.4f}' for m in mo)}\n"
+            f"{key}: 4 points, j = {r['j'] + 1}, μ = {', '.join(f'{m:.4f}' for m in mo)}\n"
             f"(paper 0.1861, 0.2188, 0.2235); volume ratio "
             f"{'' if r['bounded'] else '≥ '}{r['volume_ratio']:.2f}",
-            fontsize=8,
+            fontsize=11,
         )
         lab = [i + 1 for i in range(4) if i != r["j"]]
         for c, sl in enumerate(r["slices"]):
-            draw(
+            _draw_region(
                 axes[row, c + 1],
                 *r["grid"],
                 sl["exact"],
                 sl["sufficient"],
                 f"slice δ{lab[2]} = {sl['delta3']:+.4f}",
                 lab,
+                mo,
+                sl["delta3"],
             )
-    axes[0, 3].legend(handles=legend, fontsize=7, loc="lower right")
+    fig.suptitle(DELTA_TEXT, fontsize=12)
+    fg.region_legend(axes[0, 1], KINDS, loc="lower left", fontsize=9)
     paths.append(_save(fig, out_dir / "fig2_four_points.png"))
     return paths
 
