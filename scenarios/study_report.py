@@ -74,6 +74,13 @@ class Data:
     description: str
     cols: dict
     grid: tuple
+    #: (parts found, chunks of the study): a study stopped before the end is reported as such
+    parts: tuple[int, int] = (0, 0)
+
+    @property
+    def label(self) -> str:
+        done, total = self.parts
+        return self.name + ("" if done == total else f" (partial: {done} of {total} chunks)")
 
     @property
     def n(self) -> int:
@@ -93,7 +100,8 @@ def load(folder: Path) -> Data:
     cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
     for c in ("pred_routh_hurwitz", "pred_stable"):
         cols[c] = np.array([None if v is None else bool(v) for v in table.column(c).to_pylist()])
-    return Data(m["name"], m.get("description", ""), cols, tuple(m.get("grid", ())))
+    parts = (len(list(folder.glob("part-*.parquet"))), int(m.get("chunks", 0)))
+    return Data(m["name"], m.get("description", ""), cols, tuple(m.get("grid", ())), parts)
 
 
 def rate(d: Data, mask: np.ndarray, outcome: str = "converged"):
@@ -181,7 +189,7 @@ def figure_convergence(d: Data, path: Path) -> Path:
     ]
     ax.plot(rhos, stable, "k--", lw=1.2, label="predicted stable at s* (max Re eig Q < 0)")
     plot_convergence(ax, d)
-    ax.set_title(f"{d.name}: convergence vs depth error ({d.n} runs)")
+    ax.set_title(f"{d.label}: convergence vs depth error ({d.n} runs)")
     return figures.save(fig, path)
 
 
@@ -282,7 +290,7 @@ def _pct(k: int, n: int) -> str:
     if not n:
         return "—"
     lo, hi = wilson(k, n)
-    return f"{100 * k / n:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+    return f"{100 * k / n:.1f} % [{max(0.0, 100 * lo):.1f}, {min(100.0, 100 * hi):.1f}]"
 
 
 def md_counts(d: Data) -> str:
@@ -335,7 +343,7 @@ def md_confusion(d: Data) -> str:
 
 
 def summary_md(d: Data, pngs: list[Path]) -> str:
-    parts = [f"# Study {d.name}", "", d.description, "", f"{d.n} runs.", "",
+    parts = [f"# Study {d.label}", "", d.description, "", f"{d.n} runs.", "",
              "## Outcomes", "", md_counts(d)]  # fmt: skip
     if d.varies("depth_error"):
         parts += ["", "## P(converged) vs depth error (near-goal start)", "", md_convergence(d)]
@@ -348,6 +356,7 @@ def summary_md(d: Data, pngs: list[Path]) -> str:
 def report(folder: Path) -> tuple[Data, list[Path]]:
     d = load(folder)
     out = Path(folder) / "report"
+    out.mkdir(parents=True, exist_ok=True)
     figures.style()
     pngs = [p for p in (
         figure_convergence(d, out / "convergence.png") if d.varies("depth_error") else None,
@@ -363,8 +372,8 @@ def figure_compare(datas: list[Data], path: Path) -> Path:
 
     fig, ax = plt.subplots(figsize=(9, 5.5), layout="constrained")
     for d, st in zip(datas, ("-o", "--s", ":^", "-.v")):
-        if d.varies("depth_error"):
-            plot_convergence(ax, d, f"{d.name}: ", st)
+        if d.varies("depth_error") and not d.varies("roll_deg"):  # near-goal studies only
+            plot_convergence(ax, d, f"{d.label}: ", st)
     ax.set_title("P(converged) vs depth error, every data set")
     ax.legend(fontsize=8, loc="lower left")
     return figures.save(fig, path)
@@ -374,7 +383,7 @@ def headline(datas: list[Data]) -> str:
     """The README's findings: per data set with a varying depth error, the largest ρ at which
     P(converged) ≥ 50 % for each L̂, and the local test's two error rates near the goal."""
     lines = ["| study | runs | L̂ | P(converged) at the smallest / largest error | largest "
-             "error with P ≥ 50 % | predicted stable, not converged | predicted unstable, "
+             "error level with P ≥ 50 % | predicted stable, not converged | predicted unstable, "
              "converged |", "|---|---:|---|---|---:|---|---|"]  # fmt: skip
     for d in datas:
         rows = convergence_table(d) if d.varies("depth_error") else []
@@ -388,10 +397,34 @@ def headline(datas: list[Data]) -> str:
             ends = (f"{_pct(r[0]['k'], r[0]['n'])} / {_pct(r[-1]['k'], r[-1]['n'])}" if r
                     else _pct(*rate(d, d.cols["interaction"] == choice)[:2]))  # fmt: skip
             lines.append(
-                f"| {d.name} | {int((d.cols['interaction'] == choice).sum())} | {choice} | {ends} "
+                f"| {d.label} | {int((d.cols['interaction'] == choice).sum())} | {choice} | {ends} "
                 f"| {max(ok) if ok else '—'} | {ws}/{ns} | {wu}/{nu} |"
             )
     return "\n".join(lines)
+
+
+def headline_basins(datas: list[Data]) -> str:
+    """For data sets over the start roll: the share of the start grid that converges per L̂
+    and depth error, and the median largest retreat (mm) at the desired distance."""
+    lines = ["| study | L̂ | depth error | starts | P(converged) over the start grid | median "
+             "retreat at roll 0° / 90° / 180° (mm) |", "|---|---|---:|---:|---|---|"]  # fmt: skip
+    for d in datas:
+        if not d.varies("roll_deg"):
+            continue
+        ratios = np.array(_levels(d, "distance_ratio"))
+        at = d.cols["distance_ratio"] == float(ratios[np.argmin(np.abs(ratios - 1.0))])
+        for choice in _levels(d, "interaction"):
+            for rho in _levels(d, "depth_error"):
+                m = (d.cols["interaction"] == choice) & (d.cols["depth_error"] == rho)
+                k, n = rate(d, m)[:2]
+                med = []
+                for roll in (0.0, 90.0, 180.0):
+                    r = d.cols["max_retreat_mm"][m & at & (d.cols["roll_deg"] == roll)]
+                    r = r[np.isfinite(r.astype(float))].astype(float)
+                    med.append(f"{np.median(r):.0f}" if len(r) else "—")
+                lines.append(f"| {d.label} | {choice} | {rho:g} | {n} | {_pct(k, n)} | "
+                             + " / ".join(med) + " |")  # fmt: skip
+    return "\n".join(lines) if len(lines) > 2 else ""
 
 
 def main(argv=None) -> int:
@@ -416,10 +449,19 @@ def main(argv=None) -> int:
 
 
 def write_readme(datas: list[Data]) -> None:
-    text = headline(datas)
+    text = (
+        "Near-goal starts (the paper's ~1 mm / ~1°), P(converged) with Wilson 95 % intervals; "
+        "the last two columns count the paper's local test (max Re eig Q at s*) against the "
+        "outcome, both ways:\n\n" + headline(datas)
+    )
+    basins = headline_basins(datas)
+    if basins:
+        text += "\n\nBasins: the whole start grid (roll about the optical axis × start distance):"
+        text += "\n\n" + basins
+    text += "\n\nDetails, caveats and the full tables: docs/studies.md."
     write_block("studies", SCRIPT, text)
     for d in datas:
-        body = [f"### {d.name}: {d.description} ({d.n} runs)", "", md_counts(d)]
+        body = [f"### {d.label}: {d.description} ({d.n} runs)", "", md_counts(d)]
         if d.varies("depth_error"):
             body += ["", md_convergence(d)]
         if near_goal(d).any():

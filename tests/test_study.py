@@ -300,5 +300,8 @@ def test_report_counts_match_the_data(tmp_path):
     k = sum(1 for r in table if r["interaction"] == "mean" and r["depth_error"] == 0.25
             and r["outcome"] == "converged")  # fmt: skip
     lo, hi = wilson(k, 6)
-    assert f"{100 * k / 6:.1f} % [{100 * float(lo):.1f}, {100 * float(hi):.1f}]" in text
+    assert (
+        f"{100 * k / 6:.1f} % [{max(0.0, 100 * float(lo)):.1f}, {min(100.0, 100 * float(hi)):.1f}]"
+        in text
+    )
     assert load(tmp_path / "d").n == spec.total_runs
