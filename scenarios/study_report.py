@@ -386,6 +386,8 @@ def headline(datas: list[Data]) -> str:
              "error level with P ≥ 50 % | predicted stable, not converged | predicted unstable, "
              "converged |", "|---|---:|---|---|---:|---|---|"]  # fmt: skip
     for d in datas:
+        if d.varies("roll_deg"):  # a basin study: its own table (headline_basins)
+            continue
         rows = convergence_table(d) if d.varies("depth_error") else []
         for choice in _levels(d, "interaction"):
             r = [q for q in rows if q["choice"] == choice and q["n"]]
