@@ -35,6 +35,7 @@ from controllers.errors import InvalidInputError
 from scenarios import fig1_planar_maps as f1
 from scenarios import paper_common as pc
 from scenarios.cli import OneLineParser, nonnegative_int, out_dir, positive_float, positive_int
+from scenarios.progress import progress
 
 BORDER, MIN_SEP, MIN_ANGLE_DEG = 20.0, 30.0, 15.0
 CELL, MIN_CELLS = 125.0, 12
@@ -122,7 +123,7 @@ def evaluate(points: np.ndarray, step_deg: float) -> dict:
 def run_all(n_samples: int = N_SAMPLES, seed: int = SEED, step_deg: float = 2.0) -> dict:
     rng = np.random.default_rng(seed)
     layouts, holds, changed, red16 = [], [], [], []
-    for _ in range(n_samples):
+    for _ in progress(range(n_samples), desc="Fig. 1 layout search", unit="layout"):
         pts = sample_layout(rng)
         ev = evaluate(pts, step_deg)
         layouts.append(pts)
@@ -155,6 +156,29 @@ def run_all(n_samples: int = N_SAMPLES, seed: int = SEED, step_deg: float = 2.0)
     return out
 
 
+def plot_examples(res: dict, layouts: list, out: Path) -> list[Path]:
+    """One figure per statement (``example_<statement>.png``, ``example_all.png``): the first
+    sampled layout where it holds, its maps at 0.5°; records them in ``res["example_layouts"]``."""
+    res["example_layouts"] = {}
+    paths = []
+    for key, i in res["examples"].items():
+        if i is None:
+            continue
+        full = f1.run_all(0.5, layouts[i])
+        maps = full.pop("_maps")
+        title = (
+            f"sample {i} (seed {res['seed']}): first layout where '{key}' holds (search at "
+            f"{res['search_step_deg']:g}°, map at 0.5°)"
+        )
+        paths.append(f1.plot_maps(layouts[i], maps, full, out / f"example_{key}.png", title))
+        res["example_layouts"][key] = {
+            "sample": i,
+            "points": layouts[i],
+            "claims_at_0.5deg": full["claims"],
+        }
+    return paths
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=out_dir, default=Path("out/fig1_search"))
@@ -164,25 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     res = run_all(args.samples, args.seed, args.step)
     layouts = res.pop("_layouts")
-    res["example_layouts"] = {}
-    for key, i in res["examples"].items():
-        if i is None:
-            continue
-        full = f1.run_all(0.5, layouts[i])
-        maps = full.pop("_maps")
-        f1.plot_maps(
-            layouts[i],
-            maps,
-            full,
-            args.out / f"example_{key}.png",
-            f"sample {i} (seed {args.seed}): first layout where '{key}' holds (search at "
-            f"{args.step:g}°, map at 0.5°)",
-        )
-        res["example_layouts"][key] = {
-            "sample": i,
-            "points": layouts[i],
-            "claims_at_0.5deg": full["claims"],
-        }
+    plot_examples(res, layouts, args.out)
     pc.write_json(args.out / "fig1_layout_search.json", res)
     print(f"{res['n_samples']} layouts (seed {res['seed']}, {res['search_step_deg']:g}° grid):")
     for s, f in res["fraction_holds"].items():

@@ -1,7 +1,12 @@
-"""Run every paper-reproduction scenario and rewrite the README's reproduction block.
+"""Run every paper-reproduction scenario, write every figure (Figs. 1–4) and print the
+claims table; with ``--readme`` also rewrite its generated block (docs/reproduction.md).
 
-Only the block "reproduction" of README.md is replaced, through scenarios/readme_blocks
-(the file is re-read right before writing). Every number in the block comes from this run.
+Figures (under --out): fig1/fig1_planar_maps.png, fig1_search/example_*.png,
+fig2/fig2_three_points.png, fig2/fig2_four_points.png, fig3_4/fig3_4_free_camera.png and one
+.rrd per free-camera run (fig3_4/*.rrd, the project's one recorder and layout); the JSON of
+each script beside them. Without ``--readme`` no tracked file is touched. The block is
+replaced through scenarios/readme_blocks (the page is re-read right before writing). Every
+number in the block comes from this run.
 The rows of :func:`cheap_rows` (analysis at s* and the Fig. 1 hand layouts: deterministic,
 well under a second) are what tests/test_reproduction.py regenerates to check that the
 README is not stale; the other rows take tens of seconds and the speed line is a timing.
@@ -26,6 +31,7 @@ from scenarios import (
     readme_blocks,
 )
 from scenarios import paper_common as pc
+from scenarios.progress import progress
 
 BLOCK = "reproduction"
 SCRIPT = "scenarios/reproduce_paper.py"
@@ -46,9 +52,18 @@ def cheap_rows(out: Path | None = None) -> list[str]:
     vs = predict(layout.s_star, layout.stable.z, layout.stable.z_hat)
     vu = predict(layout.s_star, layout.unstable.z, layout.unstable.z_hat)
     f1 = fig1_planar_maps.run_all(0.5)
-    f1.pop("_maps")
+    maps = f1.pop("_maps")
     if out is not None:
-        pc.write_json(out / "fig1_planar_maps.json", f1)
+        pc.write_json(out / "fig1" / "fig1_planar_maps.json", f1)
+        FIGURES.append(
+            fig1_planar_maps.plot_maps(
+                fig1_planar_maps.POINTS,
+                maps,
+                f1,
+                out / "fig1" / "fig1_planar_maps.png",
+                "hand-chosen layouts",
+            )
+        )
     L, c, sc = f1["layouts"], f1["claims"], vs.sufficient
     cmd1 = "`uv run scenarios/fig1_planar_maps.py`"
     ci = c["interior_point_changes_little"]
@@ -118,8 +133,8 @@ _STATEMENT_TEXT = {
 def search_rows(out: Path) -> list[str]:
     """Fig. 1 statements over random reasonable layouts (scenarios/fig1_layout_search.py)."""
     r = fig1_layout_search.run_all()
-    r.pop("_layouts")
-    pc.write_json(out / "fig1_layout_search.json", r)
+    FIGURES.extend(fig1_layout_search.plot_examples(r, r.pop("_layouts"), out / "fig1_search"))
+    pc.write_json(out / "fig1_search" / "fig1_layout_search.json", r)
     n = r["n_samples"]
     cmd = "`uv run scenarios/fig1_layout_search.py`"
     rows = []
@@ -143,7 +158,7 @@ def search_rows(out: Path) -> list[str]:
             "Fig. 1 (random layouts): all four statements for one nested layout",
             "(a)–(h)",
             f"{100 * fa:.1f} % of {n} layouts; first: sample {r['examples']['all']} "
-            "(`out/fig1_search/example_all.png`, maps at 0.5°)",
+            "(`fig1_search/example_all.png` under --out, maps at 0.5°)",
             "rare" if fa > 0 else "**no**",
             cmd,
         )
@@ -154,9 +169,10 @@ def search_rows(out: Path) -> list[str]:
 def fig2_rows(out: Path) -> list[str]:
     """Fig. 2: μ of the paper vs the rank bound, the search, the exact/sufficient ratios."""
     r = fig2_sufficient_regions.run_all()
+    FIGURES.extend(fig2_sufficient_regions._plot(r, out / "fig2"))
     r.pop("_regions")
     r.pop("_layouts")
-    pc.write_json(out / "fig2_sufficient_regions.json", r)
+    pc.write_json(out / "fig2" / "fig2_sufficient_regions.json", r)
     L, b, s = r["layouts"], r["bound"], r["search"]
     cmd = "`uv run scenarios/fig2_sufficient_regions.py`"
 
@@ -205,17 +221,39 @@ def fig2_rows(out: Path) -> list[str]:
     ]
 
 
-def build_body(out: Path) -> str:
-    rows0 = cheap_rows(out)
+def fig3_4(out: Path) -> dict:
+    """Figs. 3–4: the runs, the figure and one recording per run (under out/fig3_4)."""
     f34 = fig3_4_free_camera.run_all()
-    f34.pop("_runs")
-    pc.write_json(out / "fig3_4_free_camera.json", f34)
+    runs, mc, scenes = f34.pop("_runs"), f34.pop("_mc"), f34.pop("_scenes")
+    d = out / "fig3_4"
+    FIGURES.append(fig3_4_free_camera.plot_figure(f34, runs, mc, d / "fig3_4_free_camera.png", 0))
+    for key, r in runs.items():
+        FIGURES.append(pc.log_run_rrd(r, d / f"{key}.rrd", key, scenes[key.split("_")[0]]))
+    pc.write_json(d / "fig3_4_free_camera.json", f34)
+    return f34
+
+
+#: every figure (and recording) this run wrote, in order (said at the end)
+FIGURES: list[Path] = []
+
+
+def build_body(out: Path) -> str:
+    stages = progress(total=6, desc="reproduction", unit="stage")
+    rows0 = cheap_rows(out)
+    stages.update()
+    f34 = fig3_4(out)
+    stages.update()
     ic = intrinsics_claim.run_all()
     pc.write_json(out / "intrinsics_claim.json", ic)
+    stages.update()
     rows_f2 = fig2_rows(out)
+    stages.update()
     rows_s = search_rows(out)
+    stages.update()
     b = bench_analysis.run_all()
     pc.write_json(out / "bench_analysis.json", b)
+    stages.update()
+    stages.close()
     st, un = f34["cases"]["stable"], f34["cases"]["unstable"]
     rows_f34 = [
         _row(
@@ -288,7 +326,8 @@ def build_body(out: Path) -> str:
         f"{b['free_camera_us_per_iteration']['clean']['us']:.0f} µs/iteration (6 points); batch "
         f"{b['batch_us_per_run_iteration']:.1f} µs per run-iteration.",
         "",
-        "Regenerate: `uv run scenarios/reproduce_paper.py`.",
+        "Regenerate: `uv run scenarios/reproduce_paper.py --readme` (figures under "
+        "`out/reproduction/`).",
         "",
     ]
     return "\n".join(lines)
@@ -297,12 +336,21 @@ def build_body(out: Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/reproduction"))
-    ap.add_argument("--no-readme", action="store_true")
+    ap.add_argument(
+        "--readme",
+        action="store_true",
+        help="also rewrite the generated block of docs/reproduction.md (default: touch nothing)",
+    )
     args = ap.parse_args(argv)
+    FIGURES.clear()
     body = build_body(args.out)
     print(body)
-    if not args.no_readme:
+    if args.readme:
         readme_blocks.write_block(BLOCK, SCRIPT, body)
+        print(f"rewrote the block {BLOCK!r} of {readme_blocks.page(BLOCK)}")
+    print("figures and recordings written:")
+    for p in FIGURES:
+        print(f"  {p}")
     return 0
 
 

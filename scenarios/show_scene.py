@@ -4,7 +4,8 @@
 
 For each target (planar textured, non-planar posts) the robot is put (by IK) at the target's
 desired camera pose; the wrist image is saved raw and annotated (detected dots in green, exact
-projection through K and T_world_cam as red crosses).
+projection through K and T_world_cam as blue crosses, 1-based numbers, a legend in the corner;
+colours of scenarios.figures).
 """
 
 from __future__ import annotations
@@ -21,6 +22,53 @@ from sim.perception import DotExtractor
 from sim.scene import Q_VIEW
 from sim.targets import default_posts_target, planar_dot_target
 from sim.world import World, WorldConfig
+
+
+def _bgr(hex_colour: str) -> tuple[int, int, int]:
+    from scenarios import figures as fg
+
+    r, g, b = fg.rgb(hex_colour)
+    return b, g, r
+
+
+def annotate(rgb, exact, detected, seen):
+    """The wrist image (BGR for OpenCV) with the exact projection (cross), the detected dot
+    (circle) and the 1-based point number, and a legend box in the top-left corner."""
+    import cv2
+    import numpy as np
+
+    from scenarios import figures as fg
+
+    ann = np.ascontiguousarray(rgb[:, :, ::-1])
+    cross, circle = _bgr(fg.XYZ[0]), _bgr(fg.CURRENT)
+    for i, (p, s) in enumerate(zip(exact, seen)):
+        c = tuple(round(v) for v in p)
+        cv2.drawMarker(ann, c, cross, cv2.MARKER_CROSS, 16, 2)
+        if s:
+            cv2.circle(ann, tuple(round(v) for v in detected[i]), 10, circle, 2)
+        cv2.putText(ann, str(i + 1), (c[0] + 9, c[1] - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.6, circle, 2)
+    cv2.rectangle(ann, (4, 4), (292, 66), (255, 255, 255), -1)
+    cv2.drawMarker(ann, (18, 20), cross, cv2.MARKER_CROSS, 14, 2)
+    cv2.putText(
+        ann,
+        "exact projection (K, T_world_cam)",
+        (32, 25),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (0, 0, 0),
+        1,
+    )
+    cv2.circle(ann, (18, 44), 8, circle, 2)
+    cv2.putText(
+        ann,
+        "detected dot; k = point number",
+        (32, 49),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (0, 0, 0),
+        1,
+    )
+    return ann
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,22 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             wrist = obs.image.copy()
             cv2.imwrite(str(args.out / f"{target.name}_overview.png"), over[:, :, ::-1])
             cv2.imwrite(str(args.out / f"{target.name}_wrist.png"), wrist[:, :, ::-1])
-            ann = np.ascontiguousarray(wrist[:, :, ::-1])
-            for i, (p, s) in enumerate(zip(proj.pixels, det.seen)):
-                c = tuple(round(v) for v in p)
-                cv2.drawMarker(ann, c, (0, 0, 255), cv2.MARKER_CROSS, 14, 1)
-                if s:
-                    d = tuple(round(v) for v in det.pixels[i])
-                    cv2.circle(ann, d, 9, (0, 200, 0), 1)
-                cv2.putText(
-                    ann,
-                    str(i),
-                    (c[0] + 8, c[1] - 8),
-                    cv2.FONT_HERSHEY_SIMPLEX,
-                    0.45,
-                    (255, 0, 0),
-                    1,
-                )
+            ann = annotate(wrist, proj.pixels, det.pixels, det.seen)
             cv2.imwrite(str(args.out / f"{target.name}_wrist_annotated.png"), ann)
             print(
                 f"{target.name}: IK converged={ik.converged}, depths Z = "
