@@ -417,7 +417,7 @@ def _eye(world: str) -> rrb.EyeControls3D:
         )
     # free camera: the world is the desired camera frame (x right, y down, z forward)
     return rrb.EyeControls3D(
-        position=(-0.55, -0.45, -0.45), look_target=(0.0, 0.0, 0.45), eye_up=(0.0, -1.0, 0.0)
+        position=(-0.75, -0.6, -0.35), look_target=(0.0, 0.0, 0.5), eye_up=(0.0, -1.0, 0.0)
     )
 
 
@@ -439,7 +439,7 @@ def blueprint(world: str = "panda", eigenvalues=None) -> rrb.Blueprint:
         _series_view("‖s − s*‖ (px), linear", "plots/feature_error"),
     ]
     if world == "panda":
-        plots.insert(6, _series_view("joint velocities q̇ (deg/s)", "plots/joint_velocity", True))
+        plots.insert(6, _series_view("joint velocities q̇1…q̇7 (deg/s)", "plots/joint_velocity"))
     scene = "3-D: camera (magenta), desired camera (green ghost)"
     return rrb.Blueprint(
         rrb.Vertical(
@@ -579,7 +579,11 @@ class RunRecorder:
         )
         rec.log(
             "world/target_points",
-            rr.Points3D(s.target_points_world, radii=0.006, colors=fg.rgb(fg.NEUTRAL)),
+            rr.Points3D(
+                s.target_points_world,
+                radii=0.006 if s.world == "panda" else 0.012,
+                colors=fg.rgb(fg.NEUTRAL) if s.world == "panda" else (235, 235, 235),
+            ),
             static=True,
         )
         self._log_series_styles()
