@@ -16,6 +16,7 @@ the Panda ≥ 300 runs/min. ``--readme`` writes the table into docs/studies.md.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 import tomllib
@@ -104,6 +105,12 @@ def main(argv=None) -> int:
         f"- Panda, ideal features, 600 steps, 2 workers: {60 * p2[1] / p2[0]:.0f} runs/min "
         "(goal ≥ 300)",
     ]  # fmt: skip
+    load = os.getloadavg()
+    goals.append(
+        f"- load average during the benchmark: {load[0]:.1f} / {load[1]:.1f} (1 / 5 min) on "
+        f"{os.cpu_count()} cores: other processes on the machine make every rate lower and the "
+        "ratios noisier"
+    )
     text = "\n".join(rows + goals)
     print(text)
     if args.readme:
