@@ -15,6 +15,7 @@ from pathlib import Path
 
 from controllers.ibvs import ConstantGain
 from scenarios.cli import OneLineParser, positive_float, positive_int
+from scenarios.progress import progress
 from scenarios.readme_blocks import write_block
 from scenarios.runner import RunOptions, run
 from scenarios.scenario_file import load_case
@@ -41,22 +42,22 @@ def main(argv=None) -> int:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     with tempfile.TemporaryDirectory() as tmp:
-        for sign in (-1.0, 1.0):
-            for lam in args.gains:
-                t0 = tuple(sign * abs(v) for v in base.initial_translation)
-                scn = dataclasses.replace(
-                    base, gain=ConstantGain(lam), steps=args.steps, initial_translation=t0
-                )
-                s = run(
-                    scn, RunOptions(out=Path(tmp), ideal_features=True, record=False, quiet=True)
-                ).summary
-                lines.append(
-                    f"| {_mm(t0)} | {lam:g} | {lam * base.control_period:.2f} | {s['outcome']} @ "
-                    f"{s['outcome_iteration']} | {s['departure_iteration']} | "
-                    f"{s['feature_error_px']['final']:.3g} | "
-                    f"{s['final_translation_error_mm']:.3g} | "
-                    f"{s['final_rotation_error_deg']:.3g} | {s['final_twist_norm']:.2g} |"
-                )
+        grid = [(sign, lam) for sign in (-1.0, 1.0) for lam in args.gains]
+        for sign, lam in progress(grid, desc="gain study", unit="run"):
+            t0 = tuple(sign * abs(v) for v in base.initial_translation)
+            scn = dataclasses.replace(
+                base, gain=ConstantGain(lam), steps=args.steps, initial_translation=t0
+            )
+            s = run(
+                scn, RunOptions(out=Path(tmp), ideal_features=True, record=False, quiet=True)
+            ).summary
+            lines.append(
+                f"| {_mm(t0)} | {lam:g} | {lam * base.control_period:.2f} | {s['outcome']} @ "
+                f"{s['outcome_iteration']} | {s['departure_iteration']} | "
+                f"{s['feature_error_px']['final']:.3g} | "
+                f"{s['final_translation_error_mm']:.3g} | "
+                f"{s['final_rotation_error_deg']:.3g} | {s['final_twist_norm']:.2g} |"
+            )
     text = "\n".join(lines)
     print(text)
     if args.readme:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from controllers.errors import IBVSError
 from scenarios.cli import apply_overrides, argument_parser, handle_termination, options_from_args
+from scenarios.progress import progress
 from scenarios.readme_blocks import write_block
 from scenarios.runner import run
 from scenarios.scenario_file import load_case
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
         ap.error(str(exc))
     handle_termination()
     rows = []
-    for scn in cases:
+    for scn in progress(cases, desc="robot cases", unit="case"):
         res = {}
         for mode, ideal in modes:
             opts = replace(base, out=args.out / mode, ideal_features=ideal, quiet=True)
