@@ -21,6 +21,7 @@ from controllers.outcome import OutcomeCriteria
 from controllers.paper import load_paper_layout
 from scenarios import paper_common as pc
 from scenarios.free_camera import FreeCameraConfig, simulate, simulate_batch
+from scenarios.progress import progress
 from scenarios.readme_blocks import write_block
 
 GOALS = {"desired": 1e6, "current": 3e5, "mean": 3e5}
@@ -46,7 +47,7 @@ def measure(B: int, steps: int, rounds: int = 3) -> dict:
     rng = np.random.default_rng(0)
     zh = sc.z_hat_star * (1 + rng.uniform(-0.05, 0.05, (B, len(sc.z_hat_star))))
     rows = {}
-    for choice in InteractionChoice:
+    for choice in progress(list(InteractionChoice), desc="bench_batch", unit="law"):
         cfg = FreeCameraConfig(lam=pc.LAM, dt=pc.DT, criteria=criteria(steps), choice=choice)
         batch, single = [], []
         for _ in range(rounds):  # interleaved: load drifts hit both alike

@@ -24,6 +24,7 @@ import numpy as np
 
 from controllers.servo import STAGES  # measure, control, plan, judge, observe, advance
 from scenarios.cli import OneLineParser, positive_int
+from scenarios.progress import progress
 from scenarios.readme_blocks import write_block
 from scenarios.runner import RunOptions, run
 from scenarios.scenario_file import load_case
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
     ratios = {label: [] for label, _, _ in VARIANTS}
     bases = []
     with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(args.rounds):
+        for _ in progress(range(args.rounds), desc="bench_loop rounds", unit="round"):
             q_path = None
             round_t = {}
             for label, record, threaded in VARIANTS:
