@@ -333,6 +333,16 @@ def build_body(out: Path) -> str:
     return "\n".join(lines)
 
 
+def publish(body: str, readme: bool, page: Path | None = None) -> Path | None:
+    """Write the block into its page (docs/reproduction.md, or ``page``) only when ``readme``;
+    the page written, or None."""
+    if not readme:
+        return None
+    page = readme_blocks.page(BLOCK) if page is None else page
+    readme_blocks.write_block(BLOCK, SCRIPT, body, readme=page)
+    return page
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/reproduction"))
@@ -345,9 +355,9 @@ def main(argv: list[str] | None = None) -> int:
     FIGURES.clear()
     body = build_body(args.out)
     print(body)
-    if args.readme:
-        readme_blocks.write_block(BLOCK, SCRIPT, body)
-        print(f"rewrote the block {BLOCK!r} of {readme_blocks.page(BLOCK)}")
+    page = publish(body, args.readme)
+    if page is not None:
+        print(f"rewrote the block {BLOCK!r} of {page}")
     print("figures and recordings written:")
     for p in FIGURES:
         print(f"  {p}")

@@ -231,3 +231,15 @@ def test_rerun_script_options(tmp_path):
         rerun_sinks(p.parse_args(["--stdout"]))
     with pytest.raises(ConfigurationError, match=r"\.rrd"):
         rerun_sinks(p.parse_args(["--save", "x.txt"]))
+
+
+def test_reproduce_paper_writes_its_block_only_with_readme(tmp_path):
+    """The block goes to its page only with --readme (publish is what main calls)."""
+    from scenarios import readme_blocks, reproduce_paper
+
+    page = tmp_path / "reproduction.md"
+    assert reproduce_paper.publish("| a | b |", False, page) is None
+    assert not page.exists()
+    assert reproduce_paper.publish("| a | b |", True, page) == page
+    assert readme_blocks.read_block(reproduce_paper.BLOCK, page) == "| a | b |"
+    assert readme_blocks.page(reproduce_paper.BLOCK).name == "reproduction.md"
