@@ -84,12 +84,12 @@ def free_camera_run(out: Path):
 
 
 def small_copy(png: Path, dest: Path, width: int = 1100) -> Path:
-    """A reduced copy (≤ ~300 KB: resized, 128-colour palette) for docs/."""
+    """A reduced copy (≤ ~300 KB: resized, 256-colour palette) for docs/."""
     from PIL import Image
 
     im = Image.open(png).convert("RGB")
     im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
-    im.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(dest, optimize=True)
+    im.quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(dest, optimize=True)
     return dest
 
 
