@@ -17,10 +17,11 @@ Entity paths (hierarchical, as in Rerun's own examples):
     world/camera/image/trails        past s(t), one polyline per point
     plots/feature_error_log10/…      log10 ‖s − s*‖ (px): norm and one series per point
     plots/feature_error/…            the same, linear (px)
-    plots/twist/{linear,angular}     camera twist (optical frame): ν (mm/s), ω (deg/s)
+    plots/twist                      camera twist (optical frame): ν (mm/s) and ω (deg/s),
+                                     two views of the one entity
     plots/joint_velocity             q̇ (deg/s), one series per joint (the Panda only)
     plots/pose_error/translation     (mm); plots/pose_error/rotation: θu (deg)
-    plots/prediction/eig             Re eig(Q) at s* (red > 0) and plots/prediction/zero
+    plots/prediction                 Re eig(Q) at s* (red > 0) and the zero line
     summary                          Markdown: the prediction from step 0, the outcome at its step
     events                           TextLog: prediction (step 0), closest approach, left the
                                      goal, the outcome (at their steps)
@@ -58,7 +59,7 @@ from scenarios import figures as fg
 TRAIL_EVERY = 5  # steps between trail updates
 TRAIL_VERTICES = 120  # at most this many vertices per trail polyline
 FLUSH_EVERY = 25  # steps of numeric series buffered before one columnar send
-MESH_CELL = 0.003  # m: vertex clustering of the visual meshes (keeps a recording small)
+MESH_CELL = 0.005  # m: vertex clustering of the visual meshes (keeps a recording small)
 FRUSTUM_DEPTH = 0.25  # m: image-plane distance of the camera frustums (seen at 0.9 m)
 APP_ID = "ibvs_depth_robustness"
 DESIRED, CURRENT_CLASS, TRAIL = 1, 2, 3
@@ -387,12 +388,20 @@ def eigen_colours(eigenvalues) -> list[tuple[int, int, int]]:
 
 
 # --- the one default layout ---------------------------------------------------------------------
-def _series_view(name: str, origin: str, legend: bool = False, axis=None) -> rrb.TimeSeriesView:
+def _series_view(
+    name: str, origin: str, legend: bool = False, axis=None, visible=None
+) -> rrb.TimeSeriesView:
+    """A plot of ``origin``; ``visible``: which series of that entity it shows (default all)."""
+    overrides = None
+    if visible is not None:
+        overrides = {origin: rr.SeriesLines.from_fields(visible_series=list(visible))}
     return rrb.TimeSeriesView(
         name=name,
         origin=origin,
+        contents="$origin" if visible is not None else "$origin/**",
         plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop, visible=legend),
         axis_y=None if axis is None else rrb.ScalarAxis(range=axis, zoom_lock=False),
+        overrides=overrides,
     )
 
 
@@ -434,8 +443,16 @@ def blueprint(world: str = "panda", eigenvalues=None) -> rrb.Blueprint:
         ),
         _series_view("camera position error t (mm)", "plots/pose_error/translation", True),
         _series_view("camera rotation error θu (deg)", "plots/pose_error/rotation", True),
-        _series_view("camera twist ν (mm/s)", "plots/twist/linear", True),
-        _series_view("camera twist ω (deg/s)", "plots/twist/angular", True),
+        _series_view(
+            "camera twist ν (mm/s): x y z blue orange purple",
+            "plots/twist",
+            visible=[True] * 3 + [False] * 3,
+        ),
+        _series_view(
+            "camera twist ω (deg/s): x y z blue orange purple",
+            "plots/twist",
+            visible=[False] * 3 + [True] * 3,
+        ),
         _series_view("‖s − s*‖ (px), linear", "plots/feature_error"),
     ]
     if world == "panda":
@@ -616,20 +633,19 @@ class RunRecorder:
             "plots/feature_error_log10/points": ([f"{i + 1}" for i in range(n)], pts, [1.0] * n),
             "plots/feature_error/norm": (["‖s − s*‖"], [dark], [3.0]),
             "plots/feature_error/points": ([f"{i + 1}" for i in range(n)], pts, [1.0] * n),
-            "plots/twist/linear": (["ν_x", "ν_y", "ν_z"], xyz, [1.5] * 3),
-            "plots/twist/angular": (["ω_x", "ω_y", "ω_z"], xyz, [1.5] * 3),
+            "plots/twist": (["ν_x", "ν_y", "ν_z", "ω_x", "ω_y", "ω_z"], xyz + xyz, [1.5] * 6),
             "plots/pose_error/translation": (["t_x", "t_y", "t_z"], xyz, [1.5] * 3),
             "plots/pose_error/rotation": (["θu_x", "θu_y", "θu_z"], xyz, [1.5] * 3),
-            "plots/prediction/zero": (["0"], [(120, 120, 120)], [1.0]),
         }
         if self.setup.joint_names:
             m = len(self.setup.joint_names)
             names = [f"q̇{k + 1}" for k in range(m)]
             styles["plots/joint_velocity"] = (names, pts[:m] if m <= n else None, [1.5] * m)
         if self._eig is not None:
-            names = [f"Re λ{k + 1} = {v:+.4f}" for k, v in enumerate(self._eig)]
-            widths = [3.0 if v > 0 else 1.5 for v in self._eig]
-            styles["plots/prediction/eig"] = (names, eigen_colours(self._eig), widths)
+            names = [f"Re λ{k + 1} = {v:+.4f}" for k, v in enumerate(self._eig)] + ["0"]
+            widths = [3.0 if v > 0 else 1.5 for v in self._eig] + [1.0]
+            colours = [*eigen_colours(self._eig), (120, 120, 120)]
+            styles["plots/prediction"] = (names, colours, widths)
         for ent, (names, colours, widths) in styles.items():
             rec.log(ent, rr.SeriesLines(names=names, colors=colours, widths=widths), static=True)
 
@@ -707,15 +723,13 @@ class RunRecorder:
             b["plots/feature_error_log10/norm"].append([np.log10(max(norm, 1e-12))])
             b["plots/feature_error_log10/points"].append(np.log10(np.maximum(err, 1e-12)))
         tw = np.asarray(st.twist, float)
-        b["plots/twist/linear"].append(1e3 * tw[:3])
-        b["plots/twist/angular"].append(np.degrees(tw[3:]))
+        b["plots/twist"].append(np.concatenate([1e3 * tw[:3], np.degrees(tw[3:])]))
         if self.setup.joint_names:
             b["plots/joint_velocity"].append(np.degrees(np.asarray(st.qdot, float)))
         b["plots/pose_error/translation"].append(1e3 * np.asarray(st.pose_translation, float))
         b["plots/pose_error/rotation"].append(np.degrees(np.asarray(st.pose_rotation, float)))
         if self._eig is not None:
-            b["plots/prediction/eig"].append(self._eig)
-            b["plots/prediction/zero"].append([0.0])
+            b["plots/prediction"].append(np.append(self._eig, 0.0))
         b["T:world/camera"].append(st.T_world_cam)
         if st.link_poses:
             for link in self._links:

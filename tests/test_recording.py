@@ -199,7 +199,7 @@ def test_free_camera_recording_uses_the_same_layout_steps_and_units(tmp_path):
     paths = entity_paths(path)
     for ent in (
         "/plots/feature_error_log10/norm",
-        "/plots/prediction/eig",
+        "/plots/prediction",
         "/events",
         "/world/desired_camera/frustum",
         "/world/camera/image/desired",
