@@ -244,14 +244,19 @@ class ExplicitDepth:
 @dataclass(frozen=True, eq=False)
 class DepthInput:
     """What a depth source may use at one step: the measured normalized points ŝ (n, 2, through
-    K̂), the true depths z (n,) (for oracle-style models), the camera twist (6,) the rig achieved
-    during the last period (zero at the first step), the period Δt (s) and the time (s)."""
+    K̂), the true depths z (n,) (for oracle-style models), the camera twist (6,) the rig planned
+    for the last period (zero at the first step), the period Δt (s), the time (s), and
+    ``motion``: the camera's measured motion over the last period, T_prev_cur (4×4, the pose of
+    the current camera frame in the previous one, from the rig's calibrated poses; identity at
+    the first step) — what an estimator from a known motion needs when the arm does not follow
+    the planned twist exactly."""
 
     s_hat: np.ndarray
     z_true: np.ndarray
     twist: np.ndarray
     dt: float
     time: float
+    motion: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -49,7 +49,7 @@ from controllers.depth import DepthInput, DepthSource, DepthState, as_depth_sour
 from controllers.errors import ConfigurationError, IBVSError
 from controllers.ibvs import IBVSCommand, IBVSLaw, InteractionChoice, LawConfig
 from controllers.interaction import as_depths
-from controllers.lie import as_transform, rotation_angle, so3_log_batch
+from controllers.lie import as_transform, invert, rotation_angle, so3_log_batch
 from controllers.outcome import (
     MonitorSample,
     MonitorState,
@@ -65,6 +65,7 @@ from controllers.stability import StabilityVerdict, predict
 
 _NAN6 = readonly(np.full(6, np.nan))
 _ZERO6 = readonly(np.zeros(6))
+_EYE4 = readonly(np.eye(4))
 STAGES = ("measure", "control", "plan", "judge", "observe", "advance")
 
 
@@ -308,7 +309,7 @@ class _Run:
     normalize: tuple = field(default=None)
 
 
-def _control(run: _Run, frame: Frame, meas: Measurement, depth: DepthState, applied):
+def _control(run: _Run, frame: Frame, meas: Measurement, depth: DepthState, applied, motion):
     """ŝ, the depth update and the law: (ŝ, depth state, ẑ used, command, law error)."""
     setup = run.setup
     if not meas.complete:
@@ -317,7 +318,7 @@ def _control(run: _Run, frame: Frame, meas: Measurement, depth: DepthState, appl
     try:
         if run.needs_z:
             z_true = np.maximum(frame.depths, 1e-6)
-            inp = DepthInput(s_hat, z_true, applied, run.rig.control_period, frame.time)
+            inp = DepthInput(s_hat, z_true, applied, run.rig.control_period, frame.time, motion)
             depth = run.source.update(depth, inp)
         z_hat = depth.z_hat if run.needs_z else setup.z_hat_star
         return s_hat, depth, z_hat, setup.law.compute(s_hat, z_hat), None
@@ -345,12 +346,12 @@ def _judge(run: _Run, k: int, frame: Frame, meas: Measurement, command, law_erro
     return np.sqrt(fe2), t_err, R_err, sample
 
 
-def _step(run: _Run, k: int, frame: Frame, previous: Measurement, depth, applied, state):
+def _step(run: _Run, k: int, frame: Frame, previous: Measurement, depth, applied, state, motion):
     """One control period up to the verdict: (record, measurement, depth state)."""
     c, t0 = run.cost, time.perf_counter()
     meas = run.sensor.measure(frame, previous, run.rng)
     t1 = time.perf_counter()
-    s_hat, depth, z_hat, command, law_error = _control(run, frame, meas, depth, applied)
+    s_hat, depth, z_hat, command, law_error = _control(run, frame, meas, depth, applied, motion)
     t2 = time.perf_counter()
     rig_cmd = None if command is None else run.rig.plan(frame, command.v)
     t3 = time.perf_counter()
@@ -380,6 +381,7 @@ def _step(run: _Run, k: int, frame: Frame, previous: Measurement, depth, applied
         sample,
         state,
         law_error,
+        depth,
     )
     return rec, meas, depth
 
@@ -407,9 +409,9 @@ def servo(
         for obs in watchers:
             obs.start(setup)
         frame = rig.reset(setup.T_world_cam_start, image=sensor.needs_image)
-        previous, dstate, applied = setup.taught, setup.depth_state, np.zeros(6)
+        previous, dstate, applied, motion = setup.taught, setup.depth_state, np.zeros(6), _EYE4
         for k in range(setup.steps):
-            rec, previous, dstate = _step(run, k, frame, previous, dstate, applied, state)
+            rec, previous, dstate = _step(run, k, frame, previous, dstate, applied, state, motion)
             state, error = rec.state, rec.law_error
             t0 = time.perf_counter()
             for obs in watchers:
@@ -418,8 +420,11 @@ def servo(
             run.cost["observe"] += t1 - t0
             if state.outcome is not None:
                 break
+            last = frame.T_world_cam
             frame = rig.advance(rec.rig, image=sensor.needs_image)
             applied = rec.rig.achieved
+            if run.needs_z:  # the measured camera motion (the rig's calibrated poses)
+                motion = invert(last) @ frame.T_world_cam
             run.cost["advance"] += time.perf_counter() - t1
     except KeyboardInterrupt:
         state, error = finish(state, Outcome.INTERRUPTED, max(k, 0)), "interrupted"

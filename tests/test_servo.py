@@ -331,3 +331,34 @@ def test_servo_reuses_a_setup_deterministically():
     a = servo(r, IdealSensor(), ConstantDepth(1.0), setup)
     b = servo(r, IdealSensor(), ConstantDepth(1.0), setup)
     np.testing.assert_array_equal(a.trace.translation_error, b.trace.translation_error)
+
+
+def test_depth_sources_see_the_measured_motion_and_observers_their_state():
+    """An estimator from a known motion gets the camera's measured motion over each period
+    (T_prev_cur from the rig's poses), and its state reaches the observers."""
+    seen = []
+
+    class Probe:
+        def initial(self, s, z):
+            from controllers.depth import DepthState
+
+            return DepthState(z.copy(), memo=0)
+
+        def update(self, state, inp):
+            from controllers.depth import DepthState
+
+            seen.append(inp.motion)
+            return DepthState(inp.z_true.copy(), memo=state.memo + 1)
+
+        def describe(self):
+            return "probe"
+
+    spy = Spy()
+    spy.records = []
+    spy.step = lambda rec: spy.records.append(rec)
+    res = go("current", start(deg=(0, 0, 20)), depth=Probe(), observers=(spy,))
+    assert res.outcome is Outcome.CONVERGED
+    np.testing.assert_array_equal(seen[0], np.eye(4))
+    T = [r.frame.T_world_cam for r in spy.records]
+    np.testing.assert_allclose(seen[5], np.linalg.inv(T[4]) @ T[5], atol=1e-12)
+    assert [r.depth.memo for r in spy.records[:3]] == [1, 2, 3]
