@@ -473,6 +473,27 @@ def _dls_solve(
     return qdot, Vt[6:].T, sigma_min, math.sqrt(rho2)
 
 
+def _add_null_space(kin, q, qdot, null, zones, vlim, cfg: DLSConfig):
+    """The secondary task in the exact null space of J (push out of the joint-limit margin
+    zone, optional posture), added only within the velocity budget the primary task leaves:
+    (q̇ + k·N q̇₀, k)."""
+    below, above = zones
+    lo, hi, m = kin.q_lower, kin.q_upper, cfg.joint_limit_margin
+    q0 = np.zeros(7)
+    if (below.any() or above.any()) and cfg.joint_limit_gain > 0.0:
+        q0 = np.where(below, (lo + m) - q, q0)
+        q0 = np.where(above, (hi - m) - q, q0)
+        q0 *= cfg.joint_limit_gain
+    if cfg.posture_gain > 0.0:
+        target = kin.q_mid() if cfg.posture is None else np.asarray(cfg.posture)
+        q0 = q0 + cfg.posture_gain * (target - q)
+    qn = null @ (null.T @ q0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(qn > 0, (vlim - qdot) / qn, np.where(qn < 0, (-vlim - qdot) / qn, 1.0))
+    k = float(np.clip(np.min(room), 0.0, 1.0))
+    return qdot + k * qn, k
+
+
 def twist_to_joint_velocities(
     kin: PandaKinematics,
     q: np.ndarray,
@@ -520,23 +541,9 @@ def twist_to_joint_velocities(
     if scale < 1.0:
         qdot = qdot * scale
 
-    # secondary task in the exact null space of J (push out of the margin zone, optional
-    # posture), added only within the velocity budget the primary task leaves
     null_scale = 1.0
     if near or cfg.posture_gain > 0.0:
-        q0 = np.zeros(7)
-        if near and cfg.joint_limit_gain > 0.0:
-            q0 = np.where(below, (lo + m) - q, q0)
-            q0 = np.where(above, (hi - m) - q, q0)
-            q0 *= cfg.joint_limit_gain
-        if cfg.posture_gain > 0.0:
-            target = kin.q_mid() if cfg.posture is None else np.asarray(cfg.posture)
-            q0 = q0 + cfg.posture_gain * (target - q)
-        qn = null @ (null.T @ q0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(qn > 0, (vlim - qdot) / qn, np.where(qn < 0, (-vlim - qdot) / qn, 1.0))
-        null_scale = float(np.clip(np.min(room), 0.0, 1.0))
-        qdot = qdot + null_scale * qn
+        qdot, null_scale = _add_null_space(kin, q, qdot, null, (below, above), vlim, cfg)
 
     clamped = False
     if dt is not None and cfg.clamp_position_limits:

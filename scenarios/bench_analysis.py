@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from scenarios import fig1_planar_maps as f1
 from scenarios import paper_common as pc
 from scenarios.cli import OneLineParser, out_dir, positive_int
 from scenarios.free_camera import simulate, simulate_batch
+from scenarios.jsonio import write_json
 
 
 def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         f"({r['batch_us_per_run_iteration']:.2f} µs per run-iteration)"
     )
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_analysis.json").write_text(json.dumps(r, indent=1) + "\n")
+    write_json((args.out / "bench_analysis.json"), r)
     return 0
 
 

@@ -49,6 +49,7 @@ from controllers.lie import invert, so3_log
 from controllers.outcome import Outcome
 from controllers.servo import ServoResult, ServoSetup, prepare, servo
 from controllers.stability import StabilityVerdict
+from scenarios.jsonio import strict
 from scenarios.runner import (
     RunOptions,
     _rendered,
@@ -378,7 +379,7 @@ def run_certified(scn: Scenario, opts: RunOptions | None = None, servo_depth=Non
         out = Path(opts.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / f"{scn.name}.certify.json").write_text(
-            json.dumps(_strict(run.summary()), indent=1, allow_nan=False)
+            json.dumps(strict(run.summary()), indent=1, allow_nan=False)
         )
         if opts.record:
             write_recording(run, out / f"{scn.name}.certify.rrd")
@@ -416,17 +417,6 @@ def write_recording(run: CertifiedRun, path: Path) -> Path:
             rec.log("servo/feature_error_px", rr.Scalars(float(fe)))
     rec.flush()
     return path
-
-
-def _strict(x):
-    """The summary as strict JSON: NaN and ±inf become null (RFC 8259)."""
-    if isinstance(x, dict):
-        return {k: _strict(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_strict(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def main(argv=None) -> int:

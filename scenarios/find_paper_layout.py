@@ -26,7 +26,6 @@ desired camera frame, search parameters, eigenvalues and margins).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -35,6 +34,7 @@ import numpy as np
 from controllers.camera import Intrinsics, normalized_to_pixels
 from controllers.paper import default_layout_path
 from controllers.stability import closed_loop_eigenvalues, predict, sufficient_mu
+from scenarios.jsonio import write_json
 
 Z_STABLE = (0.91, 0.83, 0.87, 0.86, 0.91, 0.89)
 ZHAT_STABLE = 0.88
@@ -174,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         "results": results,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(data, indent=1) + "\n")
+    write_json(args.out, data)
     print(f"wrote {args.out}")
     return 0
 

@@ -13,7 +13,6 @@ Free-camera settings (the paper gives neither λ nor the iteration period):
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,7 @@ from controllers.errors import ConfigurationError
 from controllers.outcome import DEPARTURE_FACTOR, OutcomeCriteria
 from controllers.outcome import departure_iteration as outcome_departure
 from controllers.paper import PaperLayout
+from scenarios import jsonio
 from scenarios.free_camera import FreeCameraConfig, FreeCameraRun, FreeCameraScene, initial_pose
 
 LAM = 5.0
@@ -62,16 +62,8 @@ def departure_iteration(run: FreeCameraRun, factor: float = DEPARTURE_FACTOR) ->
 
 
 def write_json(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1, default=_default) + "\n")
-
-
-def _default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serializable: {type(o)}")
+    """Strict JSON through a temporary name (scenarios.jsonio)."""
+    jsonio.write_json(path, data)
 
 
 def log_run_rrd(run: FreeCameraRun, path: Path, name: str, scene: FreeCameraScene) -> Path:
