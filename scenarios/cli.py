@@ -67,6 +67,9 @@ def out_dir(text: str) -> Path:
 
 def argument_parser(description: str, default_steps: int | None = None) -> argparse.ArgumentParser:
     p = OneLineParser(description=description)
+    from scenarios.recording import add_rerun_args
+
+    add_rerun_args(p)  # Rerun's own --save, --connect, --url, --serve (rr.script_add_args)
     p.add_argument("--out", type=out_dir, default=DEFAULT_OUT, help="output folder (default: out/)")
     p.add_argument(
         "--steps",
@@ -187,7 +190,15 @@ def options_from_args(args: argparse.Namespace) -> RunOptions:
         noise_px=args.noise,
         image_every=args.image_every,
         quiet=False,
+        viewer=_viewer(args),
     )
+
+
+def _viewer(args: argparse.Namespace):
+    """Rerun's --save / --connect / --serve of the command line (None: only the .rrd)."""
+    from scenarios.recording import rerun_sinks
+
+    return rerun_sinks(args) if hasattr(args, "serve") else None
 
 
 def _terminate(signum, frame):  # a signal ends the run like Ctrl-C: outputs written
@@ -229,6 +240,10 @@ def run_scenarios(
             f"Open the recording{'s' if len(recordings) > 1 else ''} with:  uv run rerun "
             + " ".join(recordings)
         )
+    if opts.viewer is not None:
+        from scenarios.recording import teardown
+
+        teardown(args)
     return 0
 
 

@@ -55,6 +55,9 @@ class RunOptions:
     image_every: int = 2
     noise_px: float | None = None
     quiet: bool = True
+    #: where else the recording streams (scenarios.recording.RerunSinks of --save / --connect /
+    #: --serve); None: only the .rrd in ``out``
+    viewer: object | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -354,6 +357,7 @@ def _run(scn: Scenario, opts: RunOptions, steps: int, noise, sensor, outputs, lo
                     opts.image_every,
                     opts.record_threaded,
                     lambda setup, res: _markdown(scn, setup.prediction, res),
+                    **({} if opts.viewer is None else {"sinks": opts.viewer}),
                 )
             )
         result = servo(rig, sensor, scn.depth, setup, observers, seed=opts.seed)
