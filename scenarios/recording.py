@@ -1089,7 +1089,8 @@ def entity_paths(path: Path) -> set[str]:
 
 def read_component(path: Path, entity: str, column: str) -> list[tuple[int | None, object]]:
     """(step, value) rows of one component column (e.g. ``"TextLog:text"``) of an entity in
-    an .rrd file, in file order; step None for static rows."""
+    an .rrd file, by step (static rows, step None, first; ties in file order: the chunks come
+    back in the order the stream flushed them, not by step)."""
     rows = []
     for chunk in rr.chunk.RrdReader(str(path)).stream():
         if str(chunk.entity_path) != entity:
@@ -1100,4 +1101,4 @@ def read_component(path: Path, entity: str, column: str) -> list[tuple[int | Non
         vals = b.column(column).to_pylist()
         steps = b.column("step").to_pylist() if "step" in b.schema.names else [None] * len(vals)
         rows += list(zip(steps, vals))
-    return rows
+    return sorted(rows, key=lambda r: -1 if r[0] is None else r[0])
