@@ -352,6 +352,8 @@ class StepLog:
     T_world_cam: np.ndarray  # (4, 4) optical frame
     link_poses: dict[str, np.ndarray] | None = None  # link name → T_world_link
     image: np.ndarray | None = None  # (H, W, 3) uint8 RGB
+    #: what happened at this frame: injected sensor faults (Measurement.events), a saturated rig
+    events: tuple[str, ...] = ()
 
 
 def _quat_xyzw(R: np.ndarray) -> np.ndarray:
@@ -704,6 +706,8 @@ class RunRecorder:
         self._trail.append(np.where(seen[:, None], pts, np.nan))
         if st.iteration % TRAIL_EVERY == 0:
             self._log_trails()
+        if st.events:  # a fault as it happens: an event at its step (lost points are not drawn)
+            rec.log("events", rr.TextLog("fault: " + "; ".join(st.events), level="WARN"))
         self._buffer(st)
         if len(self._buf["step"]) >= FLUSH_EVERY:
             self._send_columns()
@@ -961,6 +965,7 @@ class RecorderObserver:
                 if self._link_poses is None or f.q is None
                 else self._link_poses(f.q),
                 image=f.image,
+                events=_step_events(rec),
             )
         )
 
@@ -983,6 +988,11 @@ def panda_visuals(rig):
         return kin.link_poses(q, links)
 
     return parts, shapes, link_poses, ARM_JOINT_NAMES
+
+
+def _step_events(rec) -> tuple[str, ...]:
+    """The faults of a step: what the sensor's fault injectors did at this frame."""
+    return tuple(rec.measurement.events)
 
 
 def recorder_observer(

@@ -243,3 +243,24 @@ def test_reproduce_paper_writes_its_block_only_with_readme(tmp_path):
     assert reproduce_paper.publish("| a | b |", True, page) == page
     assert readme_blocks.read_block(reproduce_paper.BLOCK, page) == "| a | b |"
     assert readme_blocks.page(reproduce_paper.BLOCK).name == "reproduction.md"
+
+
+def test_sensor_faults_show_in_the_recording_at_their_steps(tmp_path):
+    """A fault is an event of the recording at the step it happens (issue 12: the recording
+    shows the fault as it happens)."""
+    import dataclasses
+
+    from controllers.sensors import FaultConfig
+    from scenarios.runner import RunOptions, run
+    from scenarios.scenario_file import load_case
+
+    scn = dataclasses.replace(
+        load_case("free_paper_stable"), faults=FaultConfig(drop_rate=0.2), steps=60
+    )
+    res = run(scn, RunOptions(out=tmp_path, seed=3))
+    events = read_component(res.rrd_path, "/events", "TextLog:text")
+    faults = [(k, t[0]) for k, t in events if t[0].startswith("fault:")]
+    first = res.summary["fault_events"]  # per fault: count and first iteration
+    assert faults and all("dropped_frame" in t for _, t in faults)
+    assert len(faults) == sum(v["count"] for v in first.values())
+    assert min(k for k, _ in faults) == min(v["first_iteration"] for v in first.values())
