@@ -67,7 +67,7 @@ def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
         sc.width,
         sc.height,
         pc.config(0.0, max_iterations=N),
-        check_every=N,
+        check_every=10,  # decided runs leave the working set: measure the useful work
     )
     t_b = time.perf_counter() - t
     n_it = int(res.iterations.sum())
