@@ -12,20 +12,12 @@ import numpy as np
 
 from controllers.kinematics import (
     DLSConfig,
-    PandaKinematics,
     benchmark,
     inverse_kinematics,
     offset_pose,
 )
 from scenarios.cli import OneLineParser, nonnegative_int, positive_int
-from sim.robot_description import (
-    ARM_JOINT_NAMES,
-    FINGER_JOINT_NAMES,
-    HAND_LINK,
-    panda_urdf_path,
-    share_dir,
-)
-from sim.scene import FINGER_OPENING, T_HAND_CAM
+from sim.panda_rig import build_kinematics
 
 BUDGET_US = 200.0
 
@@ -36,14 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=nonnegative_int, default=0)
     args = ap.parse_args(argv)
 
-    kin = PandaKinematics.from_urdf(
-        panda_urdf_path(),
-        share_dir(),
-        T_HAND_CAM,
-        ARM_JOINT_NAMES,
-        HAND_LINK,
-        {n: FINGER_OPENING for n in FINGER_JOINT_NAMES},
-    )
+    kin = build_kinematics()  # the robot the loop drives (sim.panda_rig)
     benchmark(kin, n=200, seed=args.seed)  # warm-up
     res = benchmark(kin, n=args.n, seed=args.seed)
     print(f"T_hand_cam: sim.scene; {args.n} random configurations; DLSConfig()={DLSConfig()}")
