@@ -254,8 +254,14 @@ def build_body(out: Path) -> str:
     pc.write_json(out / "bench_analysis.json", b)
     stages.update()
     stages.close()
+    rows_f34 = free_camera_rows(f34, ic)
+    return assemble(rows0, rows_f34, rows_s, rows_f2, b)
+
+
+def free_camera_rows(f34: dict, ic: dict) -> list[str]:
+    """The claims table's rows of Figs. 3–4 and of the intrinsics claim."""
     st, un = f34["cases"]["stable"], f34["cases"]["unstable"]
-    rows_f34 = [
+    return [
         _row(
             "stable case converges (free camera)",
             "stable",
@@ -297,6 +303,10 @@ def build_body(out: Path) -> str:
             "`uv run scenarios/intrinsics_claim.py`",
         ),
     ]
+
+
+def assemble(rows0, rows_f34, rows_s, rows_f2, b: dict) -> str:
+    """The block: the settings, the claims table in the paper's order, the speed line."""
     lines = [
         "",
         "## Reproduction of the paper (free-flying camera, exact projection)",

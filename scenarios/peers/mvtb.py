@@ -55,7 +55,7 @@ def run_mvtb(request: dict, timeout_s: float = 600, version: str | None = MVTB_V
     try:
         proc = subprocess.run(
             _command(uv, version),
-            input=json.dumps(_jsonable(request)),
+            input=json.dumps(_jsonable(request), allow_nan=False),
             capture_output=True,
             text=True,
             timeout=timeout_s,
