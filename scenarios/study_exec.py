@@ -424,7 +424,7 @@ def prepare_out(spec: StudySpec, out: Path, resume: bool) -> set[int]:
         raise ConfigurationError(f"--out {out}: holds Parquet parts but no study.json")
     out.mkdir(parents=True, exist_ok=True)
     tmp = mpath.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest(spec), indent=1))
+    tmp.write_text(json.dumps(manifest(spec), indent=1, allow_nan=False))
     os.replace(tmp, mpath)
     return set()
 

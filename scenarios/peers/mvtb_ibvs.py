@@ -140,7 +140,7 @@ def main() -> None:
         if req.get("depth") is None
         else "constant"
     )
-    json.dump(out, stdout)
+    json.dump(out, stdout, allow_nan=False)  # NaN fails loudly here, never reaches us
     stdout.write("\n")
 
 
