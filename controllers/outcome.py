@@ -137,6 +137,7 @@ class MonitorState:
     min_iteration: int | None = None
     max_feature_error_px: float = 0.0
     last_feature_error_px: float = math.nan
+    last_translation_error: float = math.nan
     converged_run: int = 0
     stalled_run: int = 0
 
@@ -195,6 +196,7 @@ def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria
         if math.isfinite(fe)
         else state.max_feature_error_px,
         last_feature_error_px=fe,
+        last_translation_error=te,
         converged_run=conv_run,
         stalled_run=stall_run,
     )
@@ -262,9 +264,17 @@ def explain(state: MonitorState, criteria: OutcomeCriteria, error: str | None = 
             f"{c.divergence_floor_px:g} px — give it more steps or other criteria"
         )
     if o is Outcome.DIVERGED:
+        te = state.last_translation_error
+        if not (math.isfinite(last) and math.isfinite(te)):
+            return f"at iteration {k} a value was not finite (‖p − p*‖ = {last}, ‖t‖ = {te})"
+        if te > c.max_translation:
+            return (
+                f"at iteration {k} the camera was {1e3 * te:.4g} mm from the goal (> "
+                f"{1e3 * c.max_translation:g} mm); ‖p − p*‖ = {last:.3g} px, min {best:.3g} px"
+            )
         return (
-            f"at iteration {k} ‖p − p*‖ = {last:.3g} px against a minimum of {best:.3g} px, or "
-            f"the camera was > {1e3 * c.max_translation:g} mm off (or a value was not finite)"
+            f"at iteration {k} ‖p − p*‖ = {last:.3g} px: > {c.divergence_factor:g} × its minimum "
+            f"{best:.3g} px and > {c.divergence_floor_px:g} px"
         )
     if o is Outcome.LOCAL_MINIMUM:
         return (

@@ -150,3 +150,25 @@ def test_departure_iteration_single_and_batch():
     assert departure_iteration(t, factor=2.0) == 2
     assert departure_iteration(np.ones(5)) is None
     np.testing.assert_array_equal(departure_iteration(np.stack([t, np.ones(5)])), [3, -1])
+
+
+def test_explain_names_the_rule_that_decided():
+    """Why a run ended, with the numbers of the rule that fired (not a list of maybes)."""
+    from controllers.outcome import MonitorSample, MonitorState, OutcomeCriteria, explain, update
+
+    c = OutcomeCriteria(max_translation=0.3, divergence_floor_px=30.0, max_iterations=50)
+
+    def fold(samples):
+        st = MonitorState()
+        for k, (fe, te) in enumerate(samples):
+            st = update(st, MonitorSample(k, fe, te, 0.0, 1.0, 1.0, True), c)
+        return st
+
+    far = fold([(5.0, 0.01), (0.1, 0.01), (12.0, 0.31)])
+    assert far.outcome is Outcome.DIVERGED
+    assert "310 mm from the goal (> 300 mm)" in explain(far, c)
+    grew = fold([(5.0, 0.01), (0.1, 0.01), (40.0, 0.05)])
+    assert grew.outcome is Outcome.DIVERGED
+    assert "‖p − p*‖ = 40 px: > 50 × its minimum 0.1 px and > 30 px" in explain(grew, c)
+    cap = fold([(5.0, 0.01)] * 50)
+    assert cap.outcome is Outcome.ITERATION_CAP and "undecided after 50 steps" in explain(cap, c)
