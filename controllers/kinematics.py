@@ -168,66 +168,11 @@ class PandaKinematics:
             )
         del package_dir  # kinematics needs no meshes; accepted for the runner's uniform call
 
-        full = pin.buildModelFromUrdf(str(urdf_path))
-        full_names = list(full.names)
-        for n in (*names, *locked):
-            if n not in full_names:
-                raise ConfigurationError(
-                    f"joint {n!r} is not in the URDF (joints: {full_names[1:]})"
-                )
-        unknown = [n for n in full_names[1:] if n not in names and n not in locked]
-        if unknown:
-            raise ConfigurationError(
-                f"URDF joints {unknown} are neither arm joints nor locked joints"
-            )
-
-        q_ref = pin.neutral(full)
-        lock_ids = []
-        for n, val in locked.items():
-            jid = full.getJointId(n)
-            j = full.joints[jid]
-            if j.nq != 1:
-                raise ConfigurationError(f"locked joint {n!r} has nq={j.nq}; only 1-DoF supported")
-            lo, hi = full.lowerPositionLimit[j.idx_q], full.upperPositionLimit[j.idx_q]
-            if not (math.isfinite(val) and lo - 1e-12 <= val <= hi + 1e-12):
-                raise ConfigurationError(
-                    f"locked position of {n!r} = {val} is outside its URDF limits [{lo}, {hi}]"
-                )
-            q_ref[j.idx_q] = val
-            lock_ids.append(jid)
-        model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
-
-        if model.nq != 7 or model.nv != 7:
-            raise ConfigurationError(f"reduced model has nq={model.nq}, nv={model.nv}; expected 7")
-        pin_idx = []
-        for n in names:
-            jid = model.getJointId(n)
-            j = model.joints[jid]
-            if j.nq != 1 or j.nv != 1:
-                raise ConfigurationError(f"arm joint {n!r} is not a 1-DoF joint (nq={j.nq})")
-            pin_idx.append(int(j.idx_q))
-
-        if not model.existFrame(hand_link):
-            raise ConfigurationError(f"link {hand_link!r} is not a frame of the URDF model")
-        hid = model.getFrameId(hand_link)
-        hand = model.frames[hid]
-        cam_placement = hand.placement * pin.SE3(T_hand_cam)
-        fid = model.addFrame(
-            pin.Frame(
-                CAMERA_FRAME_NAME, hand.parentJoint, hid, cam_placement, pin.FrameType.OP_FRAME
-            )
-        )
-
+        model = _reduced_model(pin.buildModelFromUrdf(str(urdf_path)), names, locked)
+        pin_idx = _arm_q_indices(model, names)
+        fid = _add_camera_frame(model, hand_link, T_hand_cam)
         idx = np.array(pin_idx)
-        lower = model.lowerPositionLimit[idx]
-        upper = model.upperPositionLimit[idx]
-        vmax = model.velocityLimit[idx]
-        if not (
-            np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)
-        ):
-            raise ConfigurationError(f"bad URDF position limits: lower={lower}, upper={upper}")
-        if not (np.all(np.isfinite(vmax)) and np.all(vmax > 0)):
-            raise ConfigurationError(f"bad URDF velocity limits: {vmax}")
+        lower, upper, vmax = _joint_limits(model, idx)
 
         identity_perm = pin_idx == list(range(7))
         perm = None if identity_perm else idx
@@ -342,6 +287,70 @@ class PandaKinematics:
 # --------------------------------------------------------------------------------------------
 # twist → joint velocities
 # --------------------------------------------------------------------------------------------
+
+
+def _reduced_model(full: pin.Model, names: tuple[str, ...], locked: dict[str, float]):
+    """The URDF model with the ``locked`` joints fixed at their positions (checked against the
+    URDF: every joint is an arm joint or a locked one, locked positions within limits)."""
+    full_names = list(full.names)
+    for n in (*names, *locked):
+        if n not in full_names:
+            raise ConfigurationError(f"joint {n!r} is not in the URDF (joints: {full_names[1:]})")
+    unknown = [n for n in full_names[1:] if n not in names and n not in locked]
+    if unknown:
+        raise ConfigurationError(f"URDF joints {unknown} are neither arm joints nor locked joints")
+    q_ref = pin.neutral(full)
+    lock_ids = []
+    for n, val in locked.items():
+        jid = full.getJointId(n)
+        j = full.joints[jid]
+        if j.nq != 1:
+            raise ConfigurationError(f"locked joint {n!r} has nq={j.nq}; only 1-DoF supported")
+        lo, hi = full.lowerPositionLimit[j.idx_q], full.upperPositionLimit[j.idx_q]
+        if not (math.isfinite(val) and lo - 1e-12 <= val <= hi + 1e-12):
+            raise ConfigurationError(
+                f"locked position of {n!r} = {val} is outside its URDF limits [{lo}, {hi}]"
+            )
+        q_ref[j.idx_q] = val
+        lock_ids.append(jid)
+    model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
+    if model.nq != 7 or model.nv != 7:
+        raise ConfigurationError(f"reduced model has nq={model.nq}, nv={model.nv}; expected 7")
+    return model
+
+
+def _arm_q_indices(model: pin.Model, names: tuple[str, ...]) -> list[int]:
+    """Pinocchio's q index of each arm joint, in the caller's order (1-DoF joints only)."""
+    out = []
+    for n in names:
+        j = model.joints[model.getJointId(n)]
+        if j.nq != 1 or j.nv != 1:
+            raise ConfigurationError(f"arm joint {n!r} is not a 1-DoF joint (nq={j.nq})")
+        out.append(int(j.idx_q))
+    return out
+
+
+def _add_camera_frame(model: pin.Model, hand_link: str, T_hand_cam: np.ndarray) -> int:
+    """Add the camera's optical frame, rigidly on ``hand_link``; its frame id."""
+    if not model.existFrame(hand_link):
+        raise ConfigurationError(f"link {hand_link!r} is not a frame of the URDF model")
+    hid = model.getFrameId(hand_link)
+    hand = model.frames[hid]
+    placement = hand.placement * pin.SE3(T_hand_cam)
+    frame = pin.Frame(CAMERA_FRAME_NAME, hand.parentJoint, hid, placement, pin.FrameType.OP_FRAME)
+    return int(model.addFrame(frame))
+
+
+def _joint_limits(model: pin.Model, idx: np.ndarray):
+    """(lower, upper, v_max) of the arm joints from the URDF, checked finite and ordered."""
+    lower = model.lowerPositionLimit[idx]
+    upper = model.upperPositionLimit[idx]
+    vmax = model.velocityLimit[idx]
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)):
+        raise ConfigurationError(f"bad URDF position limits: lower={lower}, upper={upper}")
+    if not (np.all(np.isfinite(vmax)) and np.all(vmax > 0)):
+        raise ConfigurationError(f"bad URDF velocity limits: {vmax}")
+    return lower, upper, vmax
 
 
 @dataclass(frozen=True)

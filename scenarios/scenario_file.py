@@ -165,10 +165,11 @@ def _show(value) -> str:
         return "{" + ", ".join(f"{k} = {_show(v)}" for k, v in value.items()) + "}"
     if isinstance(value, list):
         return "[" + ", ".join(_show(v) for v in value) + "]"
-    try:
-        return json.dumps(value, ensure_ascii=False)
-    except TypeError:
-        return str(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):  # a TOML basic string: quoted, escapes as JSON's
+        return json.dumps(value, ensure_ascii=False, allow_nan=False)
+    return str(value)
 
 
 class _Invalid(Exception):
@@ -626,8 +627,7 @@ def _estimation(top: _Table) -> dict:
     plan = dict(
         method=t.choice("method", METHODS, d.method),
         max_motion_m=t.number("max_motion_mm", 1e3 * d.max_motion_m, _positive, mm) / 1e3,
-        speed_m_s=t.number("speed_mm_s", 1e3 * d.speed_m_s, _positive, "a number > 0 (mm/s)")
-        / 1e3,
+        speed_m_s=t.number("speed_mm_s", 1e3 * d.speed_m_s, _positive, "a number > 0 (mm/s)") / 1e3,
         check_every=t.take("check_every", lambda v: _integer(v, 1), "an integer ≥ 1", 5),
         min_views=t.take("min_views", lambda v: _integer(v, 2), "an integer ≥ 2", 5),
         alpha=t.number("alpha", d.alpha, lambda v: 0 < v < 1, "a number in (0, 1)"),
