@@ -1,17 +1,17 @@
 """The paper's unstable case (8 % uniform depth error, one positive eigenvalue) on the Panda: it
 looks stable at first, then diverges.
 
-The README's first command; the scenario is the file scenarios/cases/paper_unstable.toml, so
-this is `uv run scenarios/run.py scenarios/cases/paper_unstable.toml`.
+The README's first command: ``scenarios/run.py scenarios/cases/paper_unstable.toml``.
 
-Usage: uv run scenarios/paper_unstable.py [--out DIR] [--steps N] [--seed S]
-       [--ideal-features] [--noise σ] [--no-record] [--image-every N] [what-if overrides]
+    uv run scenarios/paper_unstable.py [--out DIR] [--steps N] [--seed S] [--ideal-features]
+        [--noise σ] [--no-record] [--image-every N] [what-if overrides]
+
 Writes out/paper_unstable.rrd (open with: uv run rerun out/paper_unstable.rrd) and
 out/paper_unstable.json.
 """
 
-from scenarios.run import main
-from scenarios.scenario_file import case_path
+from scenarios.core.run_files import main
+from scenarios.core.scenario_file import case_path
 
 if __name__ == "__main__":
     raise SystemExit(

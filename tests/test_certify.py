@@ -9,9 +9,9 @@ from controllers.errors import ConfigurationError
 from controllers.estimation import ExplorationPlan
 from controllers.outcome import Outcome
 from controllers.stability import closed_loop_eigenvalues
-from scenarios.certify import main, plan_direction, run_certified
-from scenarios.runner import RunOptions, run
-from scenarios.scenario_file import case_path, load_case, scenario_from_dict
+from scenarios.core.certify import main, plan_direction, run_certified
+from scenarios.core.runner import RunOptions, run
+from scenarios.core.scenario_file import case_path, load_case, scenario_from_dict
 
 
 @pytest.fixture(scope="module")

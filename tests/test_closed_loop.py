@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from controllers.outcome import Outcome, observed_stable
+from scenarios.core.runner import RunOptions, run
+from scenarios.core.scenario_file import case_path, load_case
 from scenarios.recording import entity_paths
-from scenarios.runner import RunOptions, run
-from scenarios.scenario_file import case_path, load_case
 
 PAPER_STABLE = str(case_path("paper_stable"))
 
@@ -165,7 +165,7 @@ def test_unknown_options_are_rejected(tmp_path):
     with pytest.raises(ConfigurationError):
         run(load_case("paper_stable"), ideal(tmp_path, steps=0))
     with pytest.raises(SystemExit):
-        from scenarios.run import main
+        from scenarios.core.run_files import main
 
         main([PAPER_STABLE, "--bogus"])
 
@@ -185,7 +185,7 @@ def test_target_out_of_view_ends_with_features_lost(tmp_path, ideal_features):
 
 
 def test_command_line_what_if_overrides(tmp_path):
-    from scenarios.run import main
+    from scenarios.core.run_files import main
 
     argv = [
         PAPER_STABLE,

@@ -141,7 +141,12 @@ def test_online_filter_converges_and_its_bounds_cover():
 
 
 def test_tables_script_pieces_hold_their_numbers():
-    from scenarios.estimation_tables import coverage_table, error_lines, error_table, margin_table
+    from scenarios.experiments.estimation_tables import (
+        coverage_table,
+        error_lines,
+        error_table,
+        margin_table,
+    )
 
     a = margin_table(6)["rows"]
     assert np.all(a[:, 1] >= 1.0) and np.all(a[:, 2] <= 1.0)  # upper ≥ lower ≥ paper

@@ -22,8 +22,8 @@ from controllers.sensors import (
     Outliers,
     with_faults,
 )
-from scenarios.runner import RunOptions, run
-from scenarios.scenario_file import load_case, scenario_from_dict
+from scenarios.core.runner import RunOptions, run
+from scenarios.core.scenario_file import load_case, scenario_from_dict
 
 N = 6
 
@@ -130,7 +130,7 @@ def test_faulty_runs_end_with_a_named_outcome(tmp_path, faults, outcomes):
 def test_faults_section_of_a_scenario_file():
     import tomllib
 
-    from scenarios.scenario_file import case_path
+    from scenarios.core.scenario_file import case_path
 
     data = tomllib.loads(case_path("free_paper_stable").read_text())
     data["faults"] = {"drop_rate": 0.1, "latency_frames": 1, "outlier_px": 2.0}

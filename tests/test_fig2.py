@@ -9,7 +9,7 @@ import pytest
 from controllers.errors import InvalidInputError, ShapeMismatchError
 from controllers.maps import delta_region_exact, delta_region_linear, sufficient_blocks
 from controllers.stability import sufficient_mu
-from scenarios import fig2_sufficient_regions as f2
+from scenarios.paper import fig2_sufficient_regions as f2
 
 
 def _layout(rng, n):

@@ -9,7 +9,7 @@ from controllers.camera import Intrinsics
 from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
 from controllers.lie import se3_exp, se3_exp_batch, so3_log, so3_log_batch
 from controllers.outcome import Outcome, OutcomeCriteria
-from scenarios.free_camera import (
+from scenarios.paper.free_camera import (
     FreeCameraConfig,
     FreeCameraScene,
     initial_pose,

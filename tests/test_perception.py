@@ -47,8 +47,12 @@ def _poses(world: World):
     out = []
     for dist, roll in [(d, 0.0), (d - 0.2, 0.3), (d + 0.15, -0.5), (d, 0.8)]:
         out.append(T_wt @ T_target_cam_facing(dist, roll))
-    for eye_t in [(0.15, 0.05, d), (-0.12, -0.1, d - 0.05), (0.0, -0.2, d + 0.05),
-                  (0.2, 0.0, d + 0.1)]:
+    for eye_t in [
+        (0.15, 0.05, d),
+        (-0.12, -0.1, d - 0.05),
+        (0.0, -0.2, d + 0.05),
+        (0.2, 0.0, d + 0.1),
+    ]:
         eye = T_wt[:3, :3] @ np.array(eye_t) + T_wt[:3, 3]
         up = T_wt[:3, 1]
         out.append(look_at_optical(eye, T_wt[:3, 3], up=up))
@@ -70,8 +74,10 @@ def test_detection_matches_projection_through_K_and_pose(which, request):
         assert det.status is DetectionStatus.OK
         errs.append(np.linalg.norm(det.pixels - proj.pixels, axis=1))
     errs = np.concatenate(errs)
-    print(f"{which}: detection vs projection over {len(errs)} points: mean {errs.mean():.3f} px, "
-          f"max {errs.max():.3f} px")
+    print(
+        f"{which}: detection vs projection over {len(errs)} points: mean {errs.mean():.3f} px, "
+        f"max {errs.max():.3f} px"
+    )
     assert errs.mean() < 0.2
     assert errs.max() < 0.5
 
@@ -175,8 +181,9 @@ def test_no_false_dots_in_a_view_without_target(planar):
     q[0] += 1.2  # base turned: the camera sees the floor and the tables, not the target
     obs = planar.reset(q, render=True)
     assert not planar.project_target().in_view.any()
-    ex = DotExtractor(planar.project_target(planar.T_world_cam_facing_target(0.9)).pixels,
-                      (640, 480))
+    ex = DotExtractor(
+        planar.project_target(planar.T_world_cam_facing_target(0.9)).pixels, (640, 480)
+    )
     det = ex.detect(obs.image)
     assert det.status is DetectionStatus.UNMATCHED and det.n_candidates == 0
 

@@ -1,7 +1,7 @@
 """The README's example runs and shows what it prints; the README shows the two commands."""
 
-from scenarios.readme_blocks import README, read_block
-from scenarios.readme_example import run_example
+from scenarios.core.readme_blocks import README, read_block
+from scenarios.experiments.readme_example import run_example
 
 
 def test_readme_example_output_is_current():
@@ -19,9 +19,9 @@ def test_readme_shows_setup_and_run_commands():
 
 def test_readme_robot_table_matches_ideal_runs(tmp_path):
     """The ideal-feature cells of the README's robot table are what the runs give now."""
-    from scenarios.run_all import format_cells
-    from scenarios.runner import RunOptions, run
-    from scenarios.scenario_file import load_case
+    from scenarios.core.runner import RunOptions, run
+    from scenarios.core.scenario_file import load_case
+    from scenarios.experiments.robot_table import format_cells
 
     block = read_block("robot")
     assert block is not None

@@ -14,6 +14,8 @@ import pytest
 
 from controllers.errors import ConfigurationError
 from controllers.outcome import Outcome
+from scenarios.core.runner import RunOptions, build_rig, run
+from scenarios.core.scenario_file import load_case
 from scenarios.recording import (
     RunEnd,
     add_rerun_args,
@@ -24,8 +26,6 @@ from scenarios.recording import (
     robot_mesh_parts,
     run_events,
 )
-from scenarios.runner import RunOptions, build_rig, run
-from scenarios.scenario_file import load_case
 from sim.robot_description import panda_urdf_path, resolve_package_uri, share_dir
 
 
@@ -176,8 +176,8 @@ def test_free_camera_recording_uses_the_same_layout_steps_and_units(tmp_path):
     mm (the start is −1 mm per axis), the log10 error, the prediction at step 0 and the
     outcome revealed only at its step."""
     from controllers.paper import load_paper_layout
-    from scenarios import paper_common as pc
-    from scenarios.free_camera import simulate
+    from scenarios.paper import common as pc
+    from scenarios.paper.free_camera import simulate
 
     layout = load_paper_layout()
     sc = pc.scene(layout, "stable")
@@ -235,7 +235,8 @@ def test_rerun_script_options(tmp_path):
 
 def test_reproduce_paper_writes_its_block_only_with_readme(tmp_path):
     """The block goes to its page only with --readme (publish is what main calls)."""
-    from scenarios import readme_blocks, reproduce_paper
+    from scenarios.core import readme_blocks
+    from scenarios.paper import reproduce as reproduce_paper
 
     page = tmp_path / "reproduction.md"
     assert reproduce_paper.publish("| a | b |", False, page) is None
@@ -251,8 +252,8 @@ def test_sensor_faults_show_in_the_recording_at_their_steps(tmp_path):
     import dataclasses
 
     from controllers.sensors import FaultConfig
-    from scenarios.runner import RunOptions, run
-    from scenarios.scenario_file import load_case
+    from scenarios.core.runner import RunOptions, run
+    from scenarios.core.scenario_file import load_case
 
     scn = dataclasses.replace(
         load_case("free_paper_stable"), faults=FaultConfig(drop_rate=0.2), steps=60

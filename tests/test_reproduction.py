@@ -12,8 +12,8 @@ import pytest
 from controllers.outcome import Outcome
 from controllers.paper import load_paper_layout
 from controllers.stability import predict
-from scenarios import paper_common as pc
-from scenarios.free_camera import simulate, simulate_batch
+from scenarios.paper import common as pc
+from scenarios.paper.free_camera import simulate, simulate_batch
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,8 @@ def test_noise_accelerates_divergence_in_distribution(layout):
 def test_readme_reproduction_block_is_fresh():
     # the full regeneration takes tens of seconds (free-camera runs, searches, timings):
     # regenerate the cheap deterministic rows and require each, verbatim, in the README block
-    from scenarios import readme_blocks, reproduce_paper
+    from scenarios.core import readme_blocks
+    from scenarios.paper import reproduce as reproduce_paper
 
     block = readme_blocks.read_block(reproduce_paper.BLOCK)
     assert block is not None, "README has no reproduction block: run scenarios/reproduce_paper.py"

@@ -136,7 +136,7 @@ def test_a_second_run_into_the_same_out_is_refused_and_the_first_completes(tmp_p
 
 # --- in-process runs: stale outputs, strict JSON, dead locks --------------------------------
 def _main(argv):
-    from scenarios import run as run_script
+    from scenarios.core import run_files as run_script
 
     return run_script.main([str(a) for a in argv])
 
@@ -154,8 +154,8 @@ def test_no_record_rerun_removes_a_stale_recording_and_json_is_strict(tmp_path):
 def test_features_lost_and_zero_iteration_runs_write_strict_json(tmp_path):
     import dataclasses
 
-    from scenarios.runner import RunOptions, run
-    from scenarios.scenario_file import load_case
+    from scenarios.core.runner import RunOptions, run
+    from scenarios.core.scenario_file import load_case
 
     scn = load_case("free_paper_stable")
     far = dataclasses.replace(scn, initial_translation=(0.5, 0.0, 0.0), expected=None)
@@ -255,7 +255,7 @@ def test_helper_scripts_reject_bad_values_in_one_line(tmp_path, capsys, script, 
 
 
 def test_run_all_takes_the_common_options(tmp_path, capsys):
-    from scenarios import run_all
+    from scenarios.experiments import robot_table as run_all
 
     code = run_all.main(
         ["--steps", "3", "--seed", "1", "--ideal-features", "--no-record", "--out", str(tmp_path)]
@@ -269,8 +269,8 @@ def test_run_all_takes_the_common_options(tmp_path, capsys):
 def test_huge_noise_is_refused_by_the_library_too():
     from controllers.errors import InvalidInputError
     from controllers.sensors import IdealSensor, NoisySensor
-    from scenarios.runner import RunOptions, run
-    from scenarios.scenario_file import load_case
+    from scenarios.core.runner import RunOptions, run
+    from scenarios.core.scenario_file import load_case
 
     with pytest.raises(InvalidInputError, match="larger than any image"):
         NoisySensor(IdealSensor(), 1e308)

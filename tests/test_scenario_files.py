@@ -23,9 +23,9 @@ from controllers.ibvs import ConstantGain, TwistLimit
 from controllers.lie import invert
 from controllers.outcome import Outcome
 from controllers.stability import q11_matrix
-from scenarios import paper_common
-from scenarios.readme_blocks import README
-from scenarios.scenario_file import CASES_DIR, case_path, load_case, load_scenario
+from scenarios.core.readme_blocks import README
+from scenarios.core.scenario_file import CASES_DIR, case_path, load_case, load_scenario
+from scenarios.paper import common as paper_common
 
 REPO = Path(__file__).resolve().parent.parent
 ROBOT_CASES = {
@@ -68,7 +68,7 @@ def test_every_file_loads_and_is_named_after_its_stem():
 
 @pytest.mark.parametrize("case", ["stable", "unstable"])
 def test_free_camera_twins_have_the_reproduction_settings_and_outcomes(case, tmp_path):
-    from scenarios.runner import RunOptions, run
+    from scenarios.core.runner import RunOptions, run
 
     scn = load_case(f"free_paper_{case}")
     robot = load_case(f"paper_{case}")
@@ -203,7 +203,7 @@ def test_command_line_rejects_each_bad_file_with_one_line_and_exit_2(tmp_path):
 
 
 def test_command_line_checks_every_file_before_running_any(tmp_path, capsys):
-    from scenarios.run import main
+    from scenarios.core.run_files import main
 
     good = str(case_path("example"))
     out = tmp_path / "out"
@@ -232,7 +232,7 @@ def test_documented_example_is_the_committed_file():
 
 
 def test_readme_example_runs_to_its_expected_outcome(tmp_path):
-    from scenarios.run import main
+    from scenarios.core.run_files import main
 
     scn = load_case("example")
     assert scn.expected is Outcome.CONVERGED

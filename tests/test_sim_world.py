@@ -168,8 +168,8 @@ def test_texture_dots_where_the_layout_says():
     for (x, y, _), r in zip(tgt.points, tgt.radii):
         c, rr = (x + w / 2) / w * cols - 0.5, (h / 2 - y) / h * rows - 0.5
         R = int(r / w * cols) + 3
-        sub = 255.0 - img[int(rr) - R:int(rr) + R + 1, int(c) - R:int(c) + R + 1]
-        yy, xx = np.mgrid[int(rr) - R:int(rr) + R + 1, int(c) - R:int(c) + R + 1]
+        sub = 255.0 - img[int(rr) - R : int(rr) + R + 1, int(c) - R : int(c) + R + 1]
+        yy, xx = np.mgrid[int(rr) - R : int(rr) + R + 1, int(c) - R : int(c) + R + 1]
         assert (xx * sub).sum() / sub.sum() == pytest.approx(c, abs=0.01)
         assert (yy * sub).sum() / sub.sum() == pytest.approx(rr, abs=0.01)
 
@@ -200,6 +200,11 @@ def test_broken_gl_platform_in_subprocess():
     env = {"MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "osmesa"}
     import os
 
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={**os.environ, **env}, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        timeout=120,
+    )
     assert "RAISED True" in out.stdout, out.stdout + out.stderr

@@ -19,9 +19,9 @@ from controllers.errors import ConfigurationError
 from controllers.ibvs import ConstantGain, InteractionChoice
 from controllers.lie import so3_log
 from controllers.stability import predict
-from scenarios.runner import RunOptions, run
-from scenarios.scenario_file import case_path
-from scenarios.study_exec import (
+from scenarios.core.runner import RunOptions, run
+from scenarios.core.scenario_file import case_path
+from scenarios.study.execute import (
     TIMING_COLUMNS,
     base_points,
     execute,
@@ -31,8 +31,8 @@ from scenarios.study_exec import (
     read_dataset,
     run_chunk,
 )
-from scenarios.study_report import confusion, load, report, wilson
-from scenarios.study_spec import load_study
+from scenarios.study.report import confusion, load, report, wilson
+from scenarios.study.spec import load_study
 
 ROOT = Path(__file__).resolve().parent.parent
 FREE_BASE = case_path("free_paper_stable")
@@ -160,7 +160,7 @@ def test_free_camera_rows_equal_single_runs_of_the_engine(tmp_path):
 
 def test_batched_prediction_equals_predict_with_and_without_intrinsics_error():
     rng = np.random.default_rng(3)
-    from scenarios.scenario_file import load_scenario
+    from scenarios.core.scenario_file import load_scenario
 
     scn = load_scenario(FREE_BASE)
     K = scn.camera.intrinsics

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.scenario_file import case_path
-from scenarios.study_exec import TIMING_COLUMNS, execute, read_dataset
-from scenarios.study_spec import load_study
+from scenarios.core.scenario_file import case_path
+from scenarios.study.execute import TIMING_COLUMNS, execute, read_dataset
+from scenarios.study.spec import load_study
 
 ROOT = Path(__file__).resolve().parent.parent
 STUDY = f"""
@@ -110,7 +110,7 @@ class Cluster:
         with Client(self.address, timeout="20s") as c:
             c.wait_for_workers(n, timeout=timeout)
             # the workers import the project (the editable install of the venv)
-            got = c.run(lambda: __import__("scenarios.study_exec").__name__)
+            got = c.run(lambda: __import__("scenarios.study.execute").__name__)
             assert sorted(got.values()) == ["scenarios"] * n
 
     def stop(self) -> None:

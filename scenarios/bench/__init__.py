@@ -1,0 +1,1 @@
+"""Benchmarks: ratios against a baseline or a peer in the same run."""

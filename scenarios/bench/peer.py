@@ -1,0 +1,158 @@
+"""Our free-flying camera beside Corke's machinevision-toolbox-python ``IBVS``, in one run.
+
+The same scenario for both: 6 points on a plane 0.6 m in front of the desired camera,
+fx = fy = 554.3 px, 640×480, a start turned 30° about the optical axis and 5 cm back, CURRENT
+L̂ with the true current depths, gain 0.1 per iteration, 200 iterations. The peer runs in an
+isolated environment (it needs full OpenCV): ``scenarios/peers/mvtb.py``.
+
+Ours runs with the pose update T·exp(v) (our default, exact for a constant twist) and with the
+peer's own first-order update trnorm(T·Δ(v)) (``integrator = "first_order"``): the second shows
+that the two loops compute the same thing, the first how much the integrator alone moves the
+path. Speed: median time per iteration over repeats, in-process for both, and the ratio.
+
+    uv run scenarios/bench.py peer [--steps N] [--repeats R] [--readme]
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from controllers.camera import Intrinsics
+from controllers.depth import ExactDepth
+from controllers.ibvs import LawConfig
+from controllers.lie import offset_pose
+from controllers.outcome import OutcomeCriteria, OutcomeRule
+from controllers.sensors import IdealSensor
+from controllers.servo import run_servo
+from scenarios.core.cli import OneLineParser, positive_int
+from scenarios.core.readme_blocks import write_block
+from sim.free_camera import FreeCamera
+
+POINTS = np.array(
+    [[0.1, 0.07], [-0.1, 0.07], [-0.1, -0.07], [0.1, -0.07], [0.03, 0.02], [-0.05, 0.045]]
+)
+DEPTH = 0.6
+K = Intrinsics(fx=554.3, fy=554.3, cx=319.5, cy=239.5)
+W, H = 640, 480
+GAIN = 0.1  # per iteration: λ = 0.1 with Δt = 1
+
+
+def scenario() -> dict:
+    X = np.c_[POINTS, np.full(len(POINTS), DEPTH)]
+    T0 = offset_pose(np.eye(4), [0.0, 0.0, -0.05], np.radians([0.0, 0.0, 30.0]))
+    return {"points_world": X, "T_world_cam0": T0, "T_world_cam_star": np.eye(4)}
+
+
+def ours(steps: int, integrator: str) -> tuple[np.ndarray, float]:
+    """The camera positions along our path (steps + 1, 3) and the time per iteration (s)."""
+    sc = scenario()
+    # tolerances no run reaches: every iteration is run, like the peer's fixed step count
+    crit = OutcomeCriteria(
+        feature_tol_px=1e-300,
+        translation_tol=1e-300,
+        rotation_tol=1e-300,
+        twist_dead=1e-300,
+        max_iterations=steps + 1,
+    )
+    rig = FreeCamera(sc["points_world"], K, W, H, 1.0, integrator)
+    res = run_servo(
+        rig,
+        IdealSensor(),
+        ExactDepth(),
+        LawConfig("current", GAIN),
+        OutcomeRule(crit),
+        np.eye(4),
+        sc["T_world_cam0"],
+    )
+    # the loop's own time per step (the set-up and the trace's assembly are once per run)
+    return res.trace.translation_error, 1e-3 * res.timings["loop_ms_per_step"]
+
+
+def peer(steps: int, repeats: int) -> dict:
+    from scenarios.bench.peers.mvtb import run_mvtb
+
+    sc = scenario()
+    req = {
+        **sc,
+        "fx": K.fx,
+        "fy": K.fy,
+        "cx": K.cx,
+        "cy": K.cy,
+        "width": W,
+        "height": H,
+        "gain": GAIN,
+        "steps": steps,
+        "depth": None,
+        "depthest": False,
+        "repeats": repeats,
+    }
+    return run_mvtb(req)
+
+
+def run(steps: int, repeats: int) -> dict:
+    ans = peer(steps, repeats)
+    p_path = np.array(ans["T_world_cam"])[:, :3, 3]
+    rows = {}
+    for integ in ("first_order", "exp"):
+        times = []
+        for _ in range(repeats):
+            path, dt = ours(steps, integ)
+            times.append(dt)
+        n = min(len(path), len(p_path))
+        rows[integ] = {
+            "max_position_difference_mm": 1e3 * float(np.abs(path[:n] - p_path[:n]).max()),
+            "final_position_error_mm": 1e3 * float(np.linalg.norm(path[n - 1])),
+            "us_per_iteration": 1e6 * float(np.median(times)),
+        }
+    return {
+        "peer": ans,
+        "peer_us": 1e3 * float(ans["ms_per_iteration"]),
+        "ours": rows,
+        "steps": steps,
+        "repeats": repeats,
+    }
+
+
+def block(r: dict) -> str:
+    v = r["peer"].get("version", "?")
+    lines = [
+        f"Free camera vs machinevision-toolbox-python {v} `IBVS` on one scenario (6 points at "
+        f"0.6 m, start 30° about the optical axis and 5 cm back, CURRENT L̂ with true depths, "
+        f"gain 0.1 per iteration, {r['steps']} iterations; median of {r['repeats']} runs each, "
+        "in one run of `uv run scenarios/bench.py peer`):",
+        "",
+        "| ours, pose update | max camera-position difference to the peer along the path (mm) "
+        "| final position error (mm) | µs / iteration | speed vs the peer |",
+        "|---|---|---|---|---|",
+    ]
+    names = {"first_order": "trnorm(T·Δ(v)) (the peer's)", "exp": "T·exp(v) (ours)"}
+    for key, row in r["ours"].items():
+        lines.append(
+            f"| {names[key]} | {row['max_position_difference_mm']:.3g} | "
+            f"{row['final_position_error_mm']:.2g} | {row['us_per_iteration']:.0f} | "
+            f"{r['peer_us'] / row['us_per_iteration']:.2f}× |"
+        )
+    lines.append(f"| the peer | — | — | {r['peer_us']:.0f} | 1× |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=positive_int, default=200)
+    ap.add_argument("--repeats", type=positive_int, default=7)
+    ap.add_argument("--readme", action="store_true", help="rewrite the README block")
+    args = ap.parse_args(argv)
+    if args.steps < 1 or args.repeats < 1:
+        ap.error("--steps and --repeats must be ≥ 1")
+    try:
+        r = run(args.steps, args.repeats)
+    except RuntimeError as exc:
+        print(f"{ap.prog}: error: {exc}".splitlines()[0], file=sys.stderr)
+        return 2
+    text = block(r)
+    print(text)
+    if args.readme:
+        write_block("peer", "scenarios/bench.py peer", text)
+    return 0

@@ -1,0 +1,62 @@
+"""Run scenario files (TOML, see scenarios/scenario_file.py and the README's "Scenario files").
+
+Usage: uv run scenarios/run.py FILE.toml [FILE.toml ...] [--out DIR] [--only NAME]
+       [--steps N] [--seed S] [--ideal-features] [--noise σ] [--no-record] [--image-every N]
+       [what-if overrides: --constant-depth Z | --depth-scale C | --depth-error D, --gain λ,
+       --interaction desired|current|mean, --intrinsics FX FY CX CY]
+
+Every file is read and validated before anything runs: a bad file ends with exit status 2 and
+one line on stderr naming the file, the key, the value and what was expected. Each run writes
+<out>/<name>.json and <out>/<name>.rrd (open with: uv run rerun <out>/<name>.rrd).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from controllers.errors import ConfigurationError
+from scenarios.core.cli import argument_parser, run_scenarios
+from scenarios.core.scenario import Scenario
+from scenarios.core.scenario_file import load_scenario
+
+
+def parser(description: str, with_files: bool = True) -> argparse.ArgumentParser:
+    """The options of every scenario script, the scenario files and ``--only NAME``."""
+    p = argument_parser(description)
+    if with_files:
+        p.add_argument("files", nargs="+", type=Path, metavar="FILE.toml", help="scenario files")
+    p.add_argument("--only", metavar="NAME", default=None, help="run only the scenario NAME")
+    return p
+
+
+def load_all(files: Sequence[Path], only: str | None = None) -> list[Scenario]:
+    """Read and validate every file (ConfigurationError on the first bad one), then select."""
+    scenarios = [load_scenario(f) for f in files]
+    names = [s.name for s in scenarios]
+    for name in names:
+        if names.count(name) > 1:
+            raise ConfigurationError(
+                f"two files name the scenario {name!r} (their outputs would collide)"
+            )
+    if only is not None and only not in names:
+        raise ConfigurationError(f"--only {only}: no such scenario; the files name {names}")
+    return [s for s in scenarios if only in (None, s.name)]
+
+
+def main(
+    argv: Sequence[str] | None = None,
+    files: Sequence[Path] | None = None,
+    description: str | None = None,
+) -> int:
+    """Parse the command line, load every file (or ``files``), run them; the exit status."""
+    p = parser(description or __doc__.split("\n\n")[0], with_files=files is None)
+    args = p.parse_intermixed_args(argv)
+    try:
+        scenarios = load_all(args.files if files is None else files, args.only)
+    except ConfigurationError as exc:
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    return run_scenarios(p, scenarios, args)

@@ -1,0 +1,164 @@
+"""A scenario: everything that defines one servo experiment, as data.
+
+Written by hand in Python, or read from a TOML file (:mod:`scenarios.core.scenario_file`); run by
+:func:`scenarios.core.runner.run` on either world:
+
+* ``world = "panda"``: the MuJoCo Panda with its wrist camera (:class:`sim.panda_rig.PandaRig`),
+  rendered dots through OpenCV (``features = "rendered"``) or the exact projection
+  (``"ideal"``);
+* ``world = "free_camera"``: the paper's free-flying camera (:class:`sim.free_camera.FreeCamera`),
+  ideal features only.
+
+Poses: ``T_world_target`` places the target, ``T_world_cam_star`` is the desired optical camera
+pose; the camera starts at ``T_world_cam_star · [exp([θu]×), t]`` with t = ``initial_translation``
+(m) and θu = ``initial_rotation`` (rad), both in the desired optical frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.arrays import readonly
+from controllers.depth import as_depth_source
+from controllers.errors import ConfigurationError
+from controllers.ibvs import ConstantGain, Gain, InteractionChoice, LawConfig, TwistLimit, as_gain
+from controllers.kinematics import DLSConfig
+from controllers.lie import as_transform
+from controllers.outcome import Outcome, OutcomeCriteria, OutcomeRule
+from controllers.sensors import check_noise
+from sim.scene import CameraConfig
+from sim.targets import Target
+
+WORLDS = ("panda", "free_camera")
+FEATURES = ("rendered", "ideal")
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """One experiment (see the module docstring).
+
+    depth: the assumed depth model ẑ (a DepthDistribution, a DepthSource or a plain callable
+    f(s, z) → ẑ); choice / gain / limit: the IBVS law; intrinsics_factors: K̂ = K with
+    (fx, fy, cx, cy) multiplied by these; noise_px: Gaussian pixel noise σ on the measured
+    points (seeded); criteria: the outcome monitor (its budget is ``steps``); hold_convergence:
+    convergence counts only if it still holds at the last step; rendered_tolerance: (px, m, rad,
+    dead twist) floors of the criteria with rendered features (detection noise); expected: the
+    outcome the scenario is meant to show (None: no claim); integrator: of the free camera.
+    """
+
+    name: str
+    description: str
+    target: Target
+    T_world_target: np.ndarray
+    T_world_cam_star: np.ndarray
+    depth: object
+    world: str = "panda"
+    features: str = "rendered"
+    choice: InteractionChoice = InteractionChoice.DESIRED
+    gain: Gain = field(default_factory=lambda: ConstantGain(5.0))
+    limit: TwistLimit = field(default_factory=lambda: TwistLimit(0.25, 0.6))
+    #: the paper's start (§IV-C; signs as read from the extracted text)
+    initial_translation: tuple[float, float, float] = (-0.001, -0.001, -0.001)
+    initial_rotation: tuple[float, float, float] = tuple(
+        math.radians(a) for a in (0.48, 0.96, 1.44)
+    )
+    intrinsics_factors: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    noise_px: float = 0.0
+    camera: CameraConfig = field(default_factory=lambda: CameraConfig(fovy_deg=45.0))
+    control_period: float = 0.02
+    steps: int = 600
+    criteria: OutcomeCriteria = field(default_factory=OutcomeCriteria)
+    dls: DLSConfig = field(default_factory=lambda: DLSConfig(joint_limit_margin=0.05))
+    expected: Outcome | None = None
+    hold_convergence: bool = False
+    rendered_tolerance: tuple[float, float, float, float] = (0.5, 1e-3, math.radians(0.05), 1e-4)
+    integrator: str = "exp"
+    #: certify-then-servo (scenarios/certify.py): explore, estimate and certify ẑ first (None: no)
+    estimation: object = None
+    #: faults injected at the sensor and the rig (controllers.sensors.FaultConfig; None: none)
+    faults: object = None
+
+    def __post_init__(self) -> None:
+        if not self.name or not all(c.isalnum() or c in "_-." for c in self.name):
+            raise ConfigurationError(
+                f"scenario name must be a non-empty file-name stem (letters, digits, _ - .), "
+                f"got {self.name!r}"
+            )
+        if self.world not in WORLDS:
+            raise ConfigurationError(f"world must be one of {WORLDS}, got {self.world!r}")
+        if self.features not in FEATURES:
+            raise ConfigurationError(f"features must be one of {FEATURES}, got {self.features!r}")
+        if not isinstance(self.target, Target):
+            raise ConfigurationError(f"target must be a sim.targets.Target, got {self.target!r}")
+        for key in ("T_world_target", "T_world_cam_star"):
+            object.__setattr__(self, key, readonly(as_transform(getattr(self, key), key)))
+        as_depth_source(self.depth)  # a clear error now, not deep inside the run
+        law = LawConfig(self.choice, self.gain, self.limit)
+        object.__setattr__(self, "choice", law.choice)
+        object.__setattr__(self, "gain", as_gain(self.gain))
+        for key, size in (
+            ("initial_translation", 3),
+            ("initial_rotation", 3),
+            ("intrinsics_factors", 4),
+            ("rendered_tolerance", 4),
+        ):
+            vals = tuple(float(v) for v in getattr(self, key))
+            if len(vals) != size or not all(math.isfinite(v) for v in vals):
+                raise ConfigurationError(f"{key} must be {size} finite numbers, got {vals}")
+            object.__setattr__(self, key, vals)
+        if not all(f > 0 for f in self.intrinsics_factors):
+            raise ConfigurationError(
+                f"intrinsics_factors must be > 0, got {self.intrinsics_factors}"
+            )
+        object.__setattr__(self, "noise_px", check_noise(self.noise_px))
+        if not (math.isfinite(self.control_period) and self.control_period > 0):
+            raise ConfigurationError(f"control_period must be > 0 s, got {self.control_period}")
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
+            raise ConfigurationError(f"steps must be an integer ≥ 1, got {self.steps!r}")
+        if self.expected is not None and not isinstance(self.expected, Outcome):
+            raise ConfigurationError(f"expected must be an Outcome or None, got {self.expected!r}")
+
+    @classmethod
+    def from_points(cls, name: str, points_camera, depth, **fields) -> Scenario:
+        """A scenario on your own target: ``points_camera`` (n, 3) in metres in the desired
+        optical frame (drawn as dots on posts for the Panda), the desired camera at the scene's
+        default pose, ``depth`` any depth model (a plain callable f(s, z) → ẑ will do); every
+        other field by keyword (``world="free_camera"``, ``choice="current"``, ...)."""
+        from controllers.lie import invert
+        from sim.scene import default_T_world_cam
+
+        target = Target.from_camera_points(np.asarray(points_camera, dtype=float), name=name)
+        T_world_cam_star = default_T_world_cam()
+        return cls(
+            name=name,
+            description=fields.pop("description", f"{name}: {target.n_points} points"),
+            target=target,
+            T_world_target=T_world_cam_star @ invert(target.T_target_cam_reference),
+            T_world_cam_star=T_world_cam_star,
+            depth=depth,
+            **fields,
+        )
+
+    @property
+    def law(self) -> LawConfig:
+        return LawConfig(self.choice, self.gain, self.limit)
+
+    def rule(self, steps: int, rendered: bool) -> OutcomeRule:
+        """The outcome rule of a run of ``steps`` (rendered features raise the tolerances to
+        the detection noise floor ``rendered_tolerance``)."""
+        from dataclasses import replace
+
+        c = replace(self.criteria, max_iterations=int(steps))
+        if rendered:
+            px, m, rad, twist = self.rendered_tolerance
+            c = replace(
+                c,
+                feature_tol_px=max(c.feature_tol_px, px),
+                translation_tol=max(c.translation_tol, m),
+                rotation_tol=max(c.rotation_tol, rad),
+                twist_dead=max(c.twist_dead, twist),
+            )
+        return OutcomeRule(c, hold_to_end=self.hold_convergence)

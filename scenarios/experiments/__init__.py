@@ -1,0 +1,1 @@
+"""Experiments on the robot and the docs' tables they generate."""

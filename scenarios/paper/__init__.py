@@ -1,0 +1,1 @@
+"""The paper's own setting (free camera): figures, claims, layout search, reproduction."""

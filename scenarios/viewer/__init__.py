@@ -1,0 +1,1 @@
+"""Looking at recordings in the real (native) Rerun viewer: headless screenshots."""
