@@ -37,7 +37,7 @@ from controllers.interaction import (
     pseudo_inverse,
 )
 from controllers.interaction import least_squares as _least_squares
-from controllers.lie import rotation_angle
+from controllers.lie import rotation_angle, se3_exp_batch_unchecked
 from controllers.outcome import Outcome, OutcomeCriteria, SeriesCarry, classify_series
 
 
@@ -105,39 +105,6 @@ def _batched(points, z_hat_star, T0, depth_ratio, seeds):
     if np.any(X[..., 2] <= 0):
         raise NonPositiveDepthError("every point must be in front of the desired camera")
     return X, zh, T, depth_ratio, seeds
-
-
-def _exp_update(R: np.ndarray, t: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R, t) · exp(ξ^) for body twists ξ (B, 6): closed-form SE(3) exponential, batched."""
-    v, w = xi[:, :3], xi[:, 3:]
-    th2 = (w * w).sum(axis=1)
-    th = np.sqrt(th2)
-    small = th < 1e-8
-    ths = np.where(small, 1.0, th)
-    th2s = ths * ths
-    a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / th2s)
-    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - np.sin(ths)) / (th2s * ths))
-    wxv = _cross(w, v)
-    wxwxv = _cross(w, wxv)
-    dt = v + b[:, None] * wxv + c[:, None] * wxwxv
-    W = np.zeros((len(xi), 3, 3))
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    dR = a[:, None, None] * W + b[:, None, None] * (W @ W)
-    dR[:, 0, 0] += 1.0
-    dR[:, 1, 1] += 1.0
-    dR[:, 2, 2] += 1.0
-    return R @ dR, t + (R @ dt[:, :, None])[:, :, 0]
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a × b of (B, 3) arrays (np.cross's axis handling costs more than the maths)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
 
 
 @dataclass(eq=False)
@@ -314,7 +281,8 @@ def _window(work, k0, w, noise, K, Kh, p_star, width, height, lam, dt, choice, c
             md[:, j] = Z.min(axis=1)
             vis[:, j] = in_image(p, Z, width, height).all(axis=1)
             back[:, j] = -work.t[:, 2]
-            work.R, work.t = _exp_update(work.R, work.t, dt * v)  # NaN runs end at the check
+            dR, dp = se3_exp_batch_unchecked(dt * v)  # T ← T·exp(Δt v^); NaN runs end at the check
+            work.R, work.t = work.R @ dR, work.t + (work.R @ dp[:, :, None])[:, :, 0]
     res = classify_series(fe, tn, rn, tw, md, vis, crit, work.carry)
     decided = res.code >= 0
     cols = np.where(decided, res.iteration - k0, w - 1)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
+from controllers.interaction import as_real, as_real_number
 
 #: Rotation of the optical frame (x right, y down, z forward) in the MuJoCo camera frame
 #: (x right, y up, looking along −z). It is its own inverse.
@@ -42,7 +43,7 @@ class Intrinsics:
 
     def __post_init__(self) -> None:
         for key in ("fx", "fy", "cx", "cy", "skew"):
-            object.__setattr__(self, key, _real_number(getattr(self, key), key))
+            object.__setattr__(self, key, as_real_number(getattr(self, key), key))
         vals = (self.fx, self.fy, self.cx, self.cy, self.skew)
         if not all(math.isfinite(v) for v in vals):
             raise NonFiniteError(f"intrinsics must be finite, got {vals}")
@@ -52,7 +53,7 @@ class Intrinsics:
     @classmethod
     def from_fovy(cls, fovy_deg: float, width: int, height: int) -> Intrinsics:
         """K of a MuJoCo camera: f = ½H/tan(½fovy), cx = (W−1)/2, cy = (H−1)/2."""
-        fovy_deg = _real_number(fovy_deg, "fovy")
+        fovy_deg = as_real_number(fovy_deg, "fovy")
         if not (0.0 < fovy_deg < 180.0):
             raise InvalidInputError(f"fovy must be in (0, 180) degrees, got {fovy_deg}")
         for key, v in (("width", width), ("height", height)):
@@ -82,18 +83,10 @@ class Intrinsics:
         )
 
 
-def _real_number(v, name: str) -> float:
-    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real):
-        raise InvalidInputError(f"{name} must be a real number, got {v!r}")
-    return float(v)
-
-
 def as_intrinsics_matrix(K, name: str = "K") -> np.ndarray:
     """Validate a pinhole matrix K (eq. 2): real 3×3, finite, [[fx, s, cx], [0, fy, cy],
     [0, 0, 1]] with fx, fy > 0 (the rules of :class:`Intrinsics`); returns a float copy. The
     one check of every function that takes a K (done once, not in the servo loop)."""
-    from controllers.interaction import as_real
-
     K = np.array(as_real(K, name))
     if K.shape != (3, 3):
         raise ShapeMismatchError(f"{name} must be 3×3, got shape {K.shape}")
@@ -112,8 +105,6 @@ def as_intrinsics_matrix(K, name: str = "K") -> np.ndarray:
 
 
 def _as_points(points: np.ndarray, name: str) -> np.ndarray:
-    from controllers.interaction import as_real
-
     p = as_real(points, name)
     if p.ndim < 1 or p.shape[-1] != 2:
         raise ShapeMismatchError(f"{name} must have shape (..., 2), got {p.shape}")

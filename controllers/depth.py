@@ -21,7 +21,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
-from controllers.interaction import as_depths, as_points
+from controllers.interaction import as_depths, as_points, as_real_number
 
 
 @runtime_checkable
@@ -31,13 +31,6 @@ class DepthDistribution(Protocol):
     def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray: ...
 
     def describe(self) -> str: ...
-
-
-def _number(v, name: str) -> float:
-    """A real number (not a bool, a string or None) as a float: InvalidInputError otherwise."""
-    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real):
-        raise InvalidInputError(f"{name} must be a real number, got {v!r}")
-    return float(v)
 
 
 def check_seed(seed, name: str = "seed") -> int:
@@ -72,7 +65,7 @@ class ConstantDepth:
     value: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "value", _number(self.value, "constant depth"))
+        object.__setattr__(self, "value", as_real_number(self.value, "constant depth"))
         if not (math.isfinite(self.value) and self.value > 0):
             raise NonPositiveDepthError(f"constant depth must be finite and > 0, got {self.value}")
 
@@ -103,7 +96,7 @@ class ScaledDepth:
     scale: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "scale", _number(self.scale, "depth scale"))
+        object.__setattr__(self, "scale", as_real_number(self.scale, "depth scale"))
         if not (math.isfinite(self.scale) and self.scale > 0):
             raise InvalidInputError(f"depth scale must be finite and > 0, got {self.scale}")
 
@@ -146,7 +139,7 @@ class PlanarDepth:
 
     def __post_init__(self) -> None:
         for key in ("theta", "phi", "distance"):
-            object.__setattr__(self, key, _number(getattr(self, key), f"plane {key}"))
+            object.__setattr__(self, key, as_real_number(getattr(self, key), f"plane {key}"))
         if not (math.isfinite(self.theta) and math.isfinite(self.phi)):
             raise InvalidInputError(
                 f"plane angles θ̂, φ̂ must be finite, got {self.theta}, {self.phi}"
@@ -184,7 +177,7 @@ class PerturbedDepth:
     def __post_init__(self) -> None:
         if isinstance(self.errors, str) or not hasattr(self.errors, "__len__"):
             raise InvalidInputError(f"per-point errors must be a sequence, got {self.errors!r}")
-        errors = tuple(_number(e, "per-point error") for e in self.errors)
+        errors = tuple(as_real_number(e, "per-point error") for e in self.errors)
         if not errors:
             raise InvalidInputError("per-point errors: at least one point is needed")
         object.__setattr__(self, "errors", errors)
@@ -197,7 +190,7 @@ class PerturbedDepth:
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
             raise InvalidInputError(f"number of points n must be an integer ≥ 1, got {n!r}")
         seed = check_seed(seed)
-        bound = _number(bound, "perturbation bound") + 0.0  # −0.0 is 0
+        bound = as_real_number(bound, "perturbation bound") + 0.0  # −0.0 is 0
         if not (0.0 <= bound < 1.0):
             raise InvalidInputError(f"perturbation bound must be in [0, 1), got {bound}")
         rng = np.random.default_rng(seed)
@@ -224,7 +217,7 @@ class ExplicitDepth:
     def __post_init__(self) -> None:
         if isinstance(self.values, str) or not hasattr(self.values, "__len__"):
             raise InvalidInputError(f"explicit depths must be a sequence, got {self.values!r}")
-        values = tuple(_number(v, "explicit depth") for v in self.values)
+        values = tuple(as_real_number(v, "explicit depth") for v in self.values)
         if not values:
             raise InvalidInputError("explicit depths: at least one point is needed")
         as_depths(np.asarray(values), len(values), "explicit depths")

@@ -45,6 +45,15 @@ def as_real(x, name: str) -> np.ndarray:
     return np.asarray(arr, dtype=float)
 
 
+def as_real_number(v, name: str) -> float:
+    """One real number (a Python or numpy int or float; not a bool, a string, None or an
+    array) as a float, else an InvalidInputError naming ``name``. The scalar twin of
+    :func:`as_real`, for the validators of scalar parameters."""
+    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real):
+        raise InvalidInputError(f"{name} must be a real number, got {v!r}")
+    return float(v)
+
+
 def as_index(j, n: int, name: str = "j") -> int:
     """A 0-based index in [0, n): an integer (not a bool, not a float, not a string)."""
     if isinstance(j, bool | np.bool_) or not isinstance(j, numbers.Integral):

@@ -11,12 +11,11 @@ import math
 import numpy as np
 
 from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
+from controllers.interaction import as_real
 
 
 def _array(x, name: str, shape: tuple | None = None) -> np.ndarray:
     """x as a finite real float array (of ``shape`` if given), else a project error."""
-    from controllers.interaction import as_real
-
     a = as_real(x, name)
     if shape is not None and a.shape != shape:
         raise ShapeMismatchError(f"{name} must have shape {shape}, got {a.shape}")
@@ -190,25 +189,47 @@ def so3_log_batch(R: np.ndarray) -> np.ndarray:
 
 
 def se3_exp_batch(xi: np.ndarray) -> np.ndarray:
-    """exp(ξ^) (B, 4, 4) of twists ξ = (ν, ω) (B, 6): se3_exp, vectorized."""
+    """exp(ξ^) (B, 4, 4) of twists ξ = (ν, ω) (B, 6) (m, rad): se3_exp, vectorized."""
     xi = _array(xi, "xi")
     if xi.ndim != 2 or xi.shape[1] != 6:
         raise ShapeMismatchError(f"twists are (B, 6), got {xi.shape}")
-    v, w = xi[:, :3], xi[:, 3:]
-    th = np.linalg.norm(w, axis=1)
-    small = th < 1e-8
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
-    c = np.where(small, 1.0 / 6.0 - th**2 / 120.0, (ths - np.sin(ths)) / ths**3)
-    W = np.zeros((xi.shape[0], 3, 3))
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    W2 = W @ W
-    eye = np.eye(3)
+    R, t = se3_exp_batch_unchecked(xi)
     T = np.zeros((xi.shape[0], 4, 4))
-    T[:, :3, :3] = eye + a[:, None, None] * W + b[:, None, None] * W2
-    V = eye + b[:, None, None] * W + c[:, None, None] * W2
-    T[:, :3, 3] = np.einsum("bij,bj->bi", V, v)
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t
     T[:, 3, 3] = 1.0
     return T
+
+
+def se3_exp_batch_unchecked(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """exp(ξ^) of twists ξ = (ν, ω) (B, 6) already shaped (a NaN twist gives a NaN pose, no
+    check: the batched servo's every step) as (R (B, 3, 3), t (B, 3)): the closed form of
+    :func:`se3_exp`, R = I + a[ω]× + b[ω]×², t = ν + b ω×ν + c ω×(ω×ν)."""
+    v, w = xi[:, :3], xi[:, 3:]
+    th2 = (w * w).sum(axis=1)
+    th = np.sqrt(th2)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    th2s = ths * ths
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / th2s)
+    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - np.sin(ths)) / (th2s * ths))
+    wxv = _cross(w, v)
+    t = v + b[:, None] * wxv + c[:, None] * _cross(w, wxv)
+    W = np.zeros((len(xi), 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    R = a[:, None, None] * W + b[:, None, None] * (W @ W)
+    R[:, 0, 0] += 1.0
+    R[:, 1, 1] += 1.0
+    R[:, 2, 2] += 1.0
+    return R, t
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of (B, 3) arrays (np.cross's axis handling costs more than the maths)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out

@@ -22,30 +22,31 @@ from controllers.errors import (
     ShapeMismatchError,
 )
 from controllers.interaction import (
-    A_matrix,
     as_depths,
     as_index,
     as_points,
     as_real,
+    as_real_number,
     check_magnitude,
     checked_pseudo_inverse,
 )
 from controllers.stability import (
-    _check_ratios,
-    _q11,
+    check_depth_ratios,
     closed_loop_eigenvalues,
+    q11_matrix_unchecked,
     routh_hurwitz_stable,
+    sufficient_blocks_unchecked,
 )
 
 STABLE, UNSTABLE, DISCARDED = 0, 1, 2
 
 
 def _positive_number(v, name: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-        raise InvalidInputError(f"{name} must be a number, got {v!r}")
-    if not (np.isfinite(v) and v > 0):
+    """A finite length > 0 (m)."""
+    x = as_real_number(v, name)
+    if not (math.isfinite(x) and x > 0):
         raise InvalidInputError(f"{name} must be finite and > 0, got {v}")
-    return float(v)
+    return x
 
 
 def _grid(values, name: str) -> np.ndarray:
@@ -72,7 +73,7 @@ def _setup(pixels, K, n, d, theta_hat, phi_hat):
     z = planar_depths(s, n, d)
     if np.any(~(z > 0)):
         raise NonPositiveDepthError(f"the true plane puts points behind the camera: Z = {z}")
-    _check_ratios(z, z)
+    check_depth_ratios(z, z)
     # the layout itself must give a full-rank L (as the per-cell reference requires):
     # collinear, coincident or ill-conditioned layouts are refused, not mapped
     checked_pseudo_inverse(s, z / np.median(z))
@@ -240,14 +241,8 @@ def delta_region_exact(s_star, z_hat, j: int, deltas: np.ndarray) -> np.ndarray:
 
     ψ_i = 1 + δ_i, ψ_j = 1; Γ ∝ diag(ψ) so the true depths are Z_i = Ẑ_i/ψ_i (up to scale).
     """
-    s = check_magnitude(as_points(s_star, "s_star"), "s_star")
-    if s.ndim != 2:
-        raise ShapeMismatchError(f"s_star must be one layout (n, 2), got {s.shape}")
+    s, zh = _one_layout(s_star, z_hat)
     n = s.shape[0]
-    zh = as_depths(z_hat, n, "z_hat")
-    if zh.ndim != 1:
-        raise ShapeMismatchError(f"z_hat must be (n,), got {zh.shape}")
-    _check_ratios(zh, zh)
     j = as_index(j, n, "reference point j")
     dl = _deltas(deltas, n)
     psi = np.insert(1.0 + dl, j, 1.0, axis=-1)
@@ -258,7 +253,7 @@ def delta_region_exact(s_star, z_hat, j: int, deltas: np.ndarray) -> np.ndarray:
         # Q11 = −Â^\\ A(z, s): batch over the true depths with ẑ fixed
         with np.errstate(over="ignore", divide="ignore"):
             z = np.minimum(z, 1e300)  # ψ → 0⁺: a point at (practically) infinite true depth
-        F = _q11(s, z, np.broadcast_to(zh, z.shape))
+        F = q11_matrix_unchecked(s, z, np.broadcast_to(zh, z.shape))
         out[ok] = routh_hurwitz_stable(F)
     return out
 
@@ -276,18 +271,19 @@ def sufficient_blocks(s_star, z_hat) -> np.ndarray:
     """P_i = Â_i^\\ Â_i (n, 3, 3), section III-A.2: Â_i the 2×3 block of point i of Â = A(ẑ, s*),
     Â_i^\\ its 3×2 block of Â^\\ (the first three rows of L̂⁺). Σ_i P_i = I and
     μ_i = ‖P_i‖₂ (eq. 11). One layout (n, 2) normalized, ẑ (n,)."""
+    return sufficient_blocks_unchecked(*_one_layout(s_star, z_hat))
+
+
+def _one_layout(s_star, z_hat) -> tuple[np.ndarray, np.ndarray]:
+    """Validated (s (n, 2) normalized, ẑ (n,) in m) of one layout, ratios checked."""
     s = check_magnitude(as_points(s_star, "s_star"), "s_star")
     if s.ndim != 2:
         raise ShapeMismatchError(f"s_star must be one layout (n, 2), got {s.shape}")
-    n = s.shape[0]
-    zh = as_depths(z_hat, n, "z_hat")
+    zh = as_depths(z_hat, s.shape[0], "z_hat")
     if zh.ndim != 1:
         raise ShapeMismatchError(f"z_hat must be (n,), got {zh.shape}")
-    _check_ratios(zh, zh)
-    zh = zh / np.median(zh)  # P_i is invariant under a common depth unit
-    Ai = A_matrix(s, zh).reshape(n, 2, 3)
-    Aip = checked_pseudo_inverse(s, zh)[:3].reshape(3, n, 2).transpose(1, 0, 2)
-    return Aip @ Ai
+    check_depth_ratios(zh, zh)
+    return s, zh
 
 
 def delta_region_linear(s_star, z_hat, j: int, deltas: np.ndarray, physical: bool = True):

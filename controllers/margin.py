@@ -114,7 +114,7 @@ def paper_box_bound(s_star, z_hat) -> float:
     return d / (2.0 + d)
 
 
-def _vertex_signs(n: int) -> np.ndarray:
+def vertex_signs(n: int) -> np.ndarray:
     """The 2ⁿ⁻¹ sign vectors u ∈ {±1}ⁿ with u_0 = +1 (u and −u give the same test)."""
     k = np.arange(2 ** (n - 1))[:, None]
     bits = (k >> np.arange(n - 1)) & 1
@@ -147,7 +147,7 @@ def lyapunov_bound(M: np.ndarray, P: np.ndarray | None = None) -> tuple[float, n
     if n > MAX_VERTEX_POINTS:  # sound: λ_max(Σ u_i W_i) ≤ Σ ‖W_i‖
         norm = float(np.abs(np.linalg.eigvalsh(W)).max(axis=1).sum())
         return min(RHO_CAP, 1.0 / norm) if norm > 0 else RHO_CAP, np.ones(n)
-    signs = _vertex_signs(n)
+    signs = vertex_signs(n)
     worst = _worst(W, signs)
     k = int(np.argmax(worst))
     top = float(worst[k])
@@ -160,7 +160,7 @@ def _improve_P(M: np.ndarray, iterations: int = 40, seed: int = 0) -> np.ndarray
     n = M.shape[0]
     if n > MAX_VERTEX_POINTS:
         return np.eye(3)
-    signs = _vertex_signs(n)
+    signs = vertex_signs(n)
     W0 = _whitened(M, np.eye(3))
     active = signs[np.argsort(-_worst(W0, signs))[:64]]
     rng = np.random.default_rng(seed)

@@ -289,6 +289,7 @@ def explain(state: MonitorState, criteria: OutcomeCriteria, error: str | None = 
         Outcome.LAW_UNDEFINED: "the law could not be evaluated",
         Outcome.INTERRUPTED: "stopped from outside",
         Outcome.ERROR: "a project error stopped the run",
+        Outcome.NOT_CERTIFIED: "the depth estimate was not certified, so the servo never started",
     }.get(o, "still running")
     return f"{text} at iteration {k}" + (f": {error}" if error else "")
 
@@ -330,7 +331,9 @@ class SeriesCarry:
     def take(self, rows: np.ndarray) -> SeriesCarry:
         """The carry of a subset of the runs (boolean mask or indices)."""
         return SeriesCarry(
-            self.min_feature_error_px[rows], self.converged_run[rows], self.stalled_run[rows],
+            self.min_feature_error_px[rows],
+            self.converged_run[rows],
+            self.stalled_run[rows],
             self.start,
         )
 

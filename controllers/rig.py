@@ -17,12 +17,15 @@ frame is the optical frame of :mod:`controllers.camera`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from controllers.camera import Intrinsics
+from controllers.errors import InvalidInputError
+from controllers.interaction import as_real_number
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,3 +87,12 @@ class CameraRig(Protocol):
     def advance(self, command: RigCommand, image: bool) -> Frame: ...
 
     def close(self) -> None: ...
+
+
+def check_joint_speed_limit(limit, name: str = "joint velocity limit") -> float:
+    """A limit on every joint speed |q̇_i| (rad/s) named ``name``: a real number, finite and
+    > 0; InvalidInputError otherwise."""
+    x = as_real_number(limit, name)
+    if not (math.isfinite(x) and x > 0.0):
+        raise InvalidInputError(f"{name} must be finite and > 0 rad/s, got {limit!r}")
+    return x

@@ -24,7 +24,8 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from controllers.errors import InvalidInputError
-from controllers.rig import Frame
+from controllers.interaction import as_real_number
+from controllers.rig import Frame, check_joint_speed_limit
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,26 +72,27 @@ class IdealSensor:
         return Measurement(pixels, seen)
 
 
-#: the largest pixel noise σ (or outlier offset) accepted: beyond it no pixel means anything
-MAX_NOISE_PX = 1e4
+#: the largest pixel length (a noise σ, an outlier offset) accepted: beyond it no pixel means
+#: anything
+MAX_PIXEL_LENGTH = 1e4
 
 
-def check_noise(sigma_px: float) -> float:
-    """A pixel-noise σ: finite, ≥ 0 and ≤ MAX_NOISE_PX (px)."""
-    if isinstance(sigma_px, bool):
-        raise InvalidInputError(f"pixel noise σ must be a number, got {sigma_px!r}")
-    try:
-        s = float(sigma_px)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"pixel noise σ must be a number, got {sigma_px!r}") from None
-    if not (math.isfinite(s) and s >= 0.0):
-        raise InvalidInputError(f"pixel noise σ must be finite and ≥ 0 px, got {sigma_px}")
-    if s > MAX_NOISE_PX:
+def check_pixel_length(value, name: str) -> float:
+    """A length in the image (px) named ``name``: a real number, finite, ≥ 0 and at most
+    MAX_PIXEL_LENGTH; InvalidInputError otherwise."""
+    px = as_real_number(value, name)
+    if not (math.isfinite(px) and px >= 0.0):
+        raise InvalidInputError(f"{name} must be finite and ≥ 0 px, got {value}")
+    if px > MAX_PIXEL_LENGTH:
         raise InvalidInputError(
-            f"pixel noise σ = {sigma_px:g} px is larger than any image "
-            f"(at most {MAX_NOISE_PX:g} px)"
+            f"{name} = {px:g} px is larger than any image (at most {MAX_PIXEL_LENGTH:g} px)"
         )
-    return s
+    return px
+
+
+def check_noise(sigma_px) -> float:
+    """A Gaussian pixel-noise σ (px): see :func:`check_pixel_length`."""
+    return check_pixel_length(sigma_px, "pixel noise σ")
 
 
 @dataclass(frozen=True)
@@ -157,11 +159,9 @@ def _wrapped(m: Measurement, state, pixels=None, seen=None, events=()) -> Measur
 
 
 def _rate(value, name: str) -> float:
-    try:
-        r = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name} must be a number in [0, 1], got {value!r}") from None
-    if isinstance(value, bool) or not 0.0 <= r <= 1.0:
+    """A probability per frame (or per point and frame) in [0, 1]."""
+    r = as_real_number(value, name)
+    if not 0.0 <= r <= 1.0:
         raise InvalidInputError(f"{name} must be a number in [0, 1], got {value!r}")
     return r
 
@@ -269,7 +269,9 @@ class Outliers(_Fault):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rate", _rate(self.rate, "outlier rate"))
-        object.__setattr__(self, "magnitude_px", check_noise(self.magnitude_px))
+        object.__setattr__(
+            self, "magnitude_px", check_pixel_length(self.magnitude_px, "outlier offset")
+        )
 
     def measure(self, frame: Frame, previous: Measurement, rng) -> Measurement:
         m = self.inner.measure(frame, _inner_previous(previous), rng)
@@ -308,12 +310,9 @@ class FaultConfig:
         object.__setattr__(self, "occlusion_frames", _count(self.occlusion_frames, "k", 1))
         if self.latency_frames not in (0, 1) or isinstance(self.latency_frames, bool):
             raise InvalidInputError(f"latency_frames must be 0 or 1, got {self.latency_frames!r}")
-        object.__setattr__(self, "outlier_px", check_noise(self.outlier_px))
-        limit = self.joint_velocity_limit
-        if limit is not None:
-            limit = check_noise(limit)
-            if limit == 0.0:
-                raise InvalidInputError("joint_velocity_limit must be > 0 rad/s (or None)")
+        object.__setattr__(self, "outlier_px", check_pixel_length(self.outlier_px, "outlier_px"))
+        if self.joint_velocity_limit is not None:
+            limit = check_joint_speed_limit(self.joint_velocity_limit, "joint_velocity_limit")
             object.__setattr__(self, "joint_velocity_limit", limit)
 
     @property

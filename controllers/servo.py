@@ -4,7 +4,7 @@ Written once for every world (the free-flying camera and the MuJoCo Panda are tw
 :class:`controllers.rig.CameraRig`)::
 
     setup = prepare(rig, sensor, depth, law, rule, T_world_cam_star, T_world_cam_start)
-    result = servo(rig, sensor, depth, setup, observers, seed=seed)
+    result = servo(rig, sensor, setup, observers, seed=seed)
     # or both at once: run_servo(...)
 
 :func:`prepare` fixes what the run knows before moving: the camera is put at the desired pose
@@ -61,7 +61,7 @@ from controllers.outcome import (
 )
 from controllers.rig import CameraRig, Frame, RigCommand
 from controllers.sensors import FeatureSensor, Measurement
-from controllers.stability import StabilityVerdict, predict
+from controllers.stability import StabilityVerdict, equilibrium_from_pixels, predict_at
 
 _NAN6 = readonly(np.full(6, np.nan))
 _ZERO6 = readonly(np.zeros(6))
@@ -78,7 +78,8 @@ class ServoSetup:
     p_star_exact: the exact projection at the desired pose (the reference of the true feature
     error); z_star: true desired depths; s_hat_star = K̂⁻¹p*; z_hat_star: the assumed ẑ*;
     prediction: the analysis at s = s*; law: the IBVS law; rule: how the run is judged;
-    depth_state: the depth source's state at s*; taught: the sensor's desired measurement.
+    depth: the depth source (the one the loop updates); depth_state: its state at s*; taught:
+    the sensor's desired measurement.
     """
 
     K: Intrinsics
@@ -93,6 +94,7 @@ class ServoSetup:
     prediction: StabilityVerdict
     law: IBVSLaw
     rule: OutcomeRule
+    depth: DepthSource
     depth_state: DepthState
     taught: Measurement
     depth_description: str = ""
@@ -271,23 +273,24 @@ def prepare(
         ibvs = law.at(s_hat_star, z_hat_star)
     except IBVSError as exc:
         raise ConfigurationError(f"{source.describe()}: {exc}") from exc
-    prediction = predict(p_star, z_star, z_hat_star, K.K, K_hat.K)
+    prediction = predict_at(equilibrium_from_pixels(p_star, z_star, z_hat_star, K.K, K_hat.K))
     return ServoSetup(
-        K,
-        K_hat,
-        readonly(T_star),
-        readonly(T_start),
-        p_star,
-        readonly(frame.pixels),
-        z_star,
-        s_hat_star,
-        z_hat_star,
-        prediction,
-        ibvs,
-        rule,
-        state,
-        taught,
-        source.describe(),
+        K=K,
+        K_hat=K_hat,
+        T_world_cam_star=readonly(T_star),
+        T_world_cam_start=readonly(T_start),
+        p_star=p_star,
+        p_star_exact=readonly(frame.pixels),
+        z_star=z_star,
+        s_hat_star=s_hat_star,
+        z_hat_star=z_hat_star,
+        prediction=prediction,
+        law=ibvs,
+        rule=rule,
+        depth=source,
+        depth_state=state,
+        taught=taught,
+        depth_description=source.describe(),
     )
 
 
@@ -309,16 +312,28 @@ class _Run:
     normalize: tuple = field(default=None)
 
 
-def _control(run: _Run, frame: Frame, meas: Measurement, depth: DepthState, applied, motion):
+@dataclass(frozen=True, eq=False)
+class _Carry:
+    """What one period hands to the next: the last measurement (tracking), the depth source's
+    state, the twist the rig achieved (6,) and the measured camera motion T_prev_cur (4×4)."""
+
+    previous: Measurement
+    depth: DepthState
+    applied: np.ndarray
+    motion: np.ndarray
+
+
+def _control(run: _Run, frame: Frame, meas: Measurement, carry: _Carry):
     """ŝ, the depth update and the law: (ŝ, depth state, ẑ used, command, law error)."""
-    setup = run.setup
+    setup, depth = run.setup, carry.depth
     if not meas.complete:
         return None, depth, setup.z_hat_star, None, None
     s_hat = apply_normalizing_map(meas.pixels, run.normalize)
     try:
         if run.needs_z:
             z_true = np.maximum(frame.depths, 1e-6)
-            inp = DepthInput(s_hat, z_true, applied, run.rig.control_period, frame.time, motion)
+            dt = run.rig.control_period
+            inp = DepthInput(s_hat, z_true, carry.applied, dt, frame.time, carry.motion)
             depth = run.source.update(depth, inp)
         z_hat = depth.z_hat if run.needs_z else setup.z_hat_star
         return s_hat, depth, z_hat, setup.law.compute(s_hat, z_hat), None
@@ -346,12 +361,12 @@ def _judge(run: _Run, k: int, frame: Frame, meas: Measurement, command, law_erro
     return np.sqrt(fe2), t_err, R_err, sample
 
 
-def _step(run: _Run, k: int, frame: Frame, previous: Measurement, depth, applied, state, motion):
-    """One control period up to the verdict: (record, measurement, depth state)."""
+def _step(run: _Run, k: int, frame: Frame, carry: _Carry, state: MonitorState) -> StepRecord:
+    """One control period up to the verdict (the record the observers see)."""
     c, t0 = run.cost, time.perf_counter()
-    meas = run.sensor.measure(frame, previous, run.rng)
+    meas = run.sensor.measure(frame, carry.previous, run.rng)
     t1 = time.perf_counter()
-    s_hat, depth, z_hat, command, law_error = _control(run, frame, meas, depth, applied, motion)
+    s_hat, depth, z_hat, command, law_error = _control(run, frame, meas, carry)
     t2 = time.perf_counter()
     rig_cmd = None if command is None else run.rig.plan(frame, command.v)
     t3 = time.perf_counter()
@@ -367,36 +382,34 @@ def _step(run: _Run, k: int, frame: Frame, previous: Measurement, depth, applied
     c["control"] += t2 - t1
     c["plan"] += t3 - t2
     c["judge"] += time.perf_counter() - t3
-    rec = StepRecord(
-        k,
-        frame,
-        meas,
-        s_hat,
-        z_hat,
-        command,
-        rig_cmd,
-        fe_i,
-        t_err,
-        R_err,
-        sample,
-        state,
-        law_error,
-        depth,
+    return StepRecord(
+        iteration=k,
+        frame=frame,
+        measurement=meas,
+        s_hat=s_hat,
+        z_hat=z_hat,
+        command=command,
+        rig=rig_cmd,
+        feature_error_px=fe_i,
+        translation_error=t_err,
+        R_error=R_err,
+        sample=sample,
+        state=state,
+        law_error=law_error,
+        depth=depth,
     )
-    return rec, meas, depth
 
 
 def servo(
     rig: CameraRig,
     sensor: FeatureSensor,
-    depth,
     setup: ServoSetup,
     observers=(),
     *,
     seed: int = 0,
 ) -> ServoResult:
-    """Run the loop from ``setup`` (see the module docstring); returns the result."""
-    run = _Run(rig, sensor, as_depth_source(depth), setup, np.random.default_rng(seed))
+    """Run the loop from ``setup`` (with its depth source; see the module docstring)."""
+    run = _Run(rig, sensor, setup.depth, setup, np.random.default_rng(seed))
     run.needs_z = setup.law.choice is not InteractionChoice.DESIRED
     run.R_star_T = setup.T_world_cam_star[:3, :3].T.copy()
     run.t_star = setup.T_world_cam_star[:3, 3].copy()
@@ -409,9 +422,9 @@ def servo(
         for obs in watchers:
             obs.start(setup)
         frame = rig.reset(setup.T_world_cam_start, image=sensor.needs_image)
-        previous, dstate, applied, motion = setup.taught, setup.depth_state, np.zeros(6), _EYE4
+        carry = _Carry(setup.taught, setup.depth_state, _ZERO6, _EYE4)
         for k in range(setup.steps):
-            rec, previous, dstate = _step(run, k, frame, previous, dstate, applied, state, motion)
+            rec = _step(run, k, frame, carry, state)
             state, error = rec.state, rec.law_error
             t0 = time.perf_counter()
             for obs in watchers:
@@ -422,9 +435,9 @@ def servo(
                 break
             last = frame.T_world_cam
             frame = rig.advance(rec.rig, image=sensor.needs_image)
-            applied = rec.rig.achieved
-            if run.needs_z:  # the measured camera motion (the rig's calibrated poses)
-                motion = invert(last) @ frame.T_world_cam
+            # the measured camera motion (the rig's calibrated poses), for a depth estimator
+            motion = invert(last) @ frame.T_world_cam if run.needs_z else _EYE4
+            carry = _Carry(rec.measurement, rec.depth, rec.rig.achieved, motion)
             run.cost["advance"] += time.perf_counter() - t1
     except KeyboardInterrupt:
         state, error = finish(state, Outcome.INTERRUPTED, max(k, 0)), "interrupted"
@@ -473,7 +486,15 @@ def run_servo(
 ) -> ServoResult:
     """:func:`prepare` then :func:`servo`: the whole run in one call."""
     setup = prepare(rig, sensor, depth, law, rule, T_world_cam_star, T_world_cam_start, K_hat)
-    return servo(rig, sensor, depth, setup, observers, seed=seed)
+    return servo(rig, sensor, setup, observers, seed=seed)
+
+
+def unserved(setup: ServoSetup, outcome: Outcome, message: str) -> ServoResult:
+    """The result of a run that ended before its servo started (e.g. NOT_CERTIFIED): no
+    iteration, the outcome at iteration 0 and its message."""
+    state = finish(MonitorState(), outcome, 0)
+    trace = _TraceBuilder().build(setup.n_points)
+    return ServoResult(outcome, 0, state, setup, trace, {}, message)
 
 
 class _TraceBuilder:

@@ -4,14 +4,19 @@ Closed loop (eqs. 7–8): ė = λ Q e with Q = −L̂⁺ L evaluated at s = s*. 
 asymptotically stable iff every eigenvalue of Q has a negative real part. (In discrete time,
 e_{k+1} = (I + λT Q) e_k, the same holds for a small enough λT.)
 
-Conventions of every function here:
+Inputs (validated once, into an :class:`Equilibrium`):
 
-* ``s_star``: the desired image points, (n, 2) **normalized** coordinates (x, y) in the optical
-  frame (x right, y down, z forward) — or **pixels** when ``K`` is given.
-* ``z``: the true depths Z_i* (n,) at the desired pose; ``z_hat``: the assumed depths Ẑ_i*.
-* ``K`` / ``K_hat``: true and estimated intrinsics (3×3). With ``K`` given, s_star are pixels
-  p_i; the true points are s = K⁻¹p, the controller sees ŝ = K̂⁻¹p and uses L̂ = L(ẑ, ŝ).
-  ``K_hat`` defaults to ``K`` (intrinsics known).
+* ``s_star``: the desired image points s*, (n, 2) **normalized** coordinates (x, y) in the
+  optical frame (x right, y down, z forward); ``z``: the true depths Z_i* (n,) at the desired
+  pose (m); ``z_hat``: the assumed depths Ẑ_i* (m). :func:`equilibrium` validates them.
+* ``p_star``: the desired points in **pixels** (n, 2), with the true and estimated intrinsics
+  ``K`` / ``K_hat`` (3×3; ``K_hat`` defaults to ``K``): the true points are s = K⁻¹p, the
+  controller sees ŝ = K̂⁻¹p and uses L̂ = L(ẑ, ŝ). :func:`equilibrium_from_pixels` validates
+  them.
+
+The functions taking ``s_star, z, z_hat`` validate them and call their ``*_at`` twin, which
+takes a validated :class:`Equilibrium` (from either constructor) and checks nothing again:
+pixels go ``predict_at(equilibrium_from_pixels(p_star, z, z_hat, K, K_hat))``.
 
 Known intrinsics (III-A): with Γ = D(z)D⁻¹(ẑ) = diag(γ_i) (γ_i = Ẑ_i/Z_i), Â = A(ẑ, s) and
 Â^\\ the first three rows of L̂⁺, Q is block lower triangular with Q11 = −Â^\\ΓÂ and
@@ -29,7 +34,6 @@ from controllers.arrays import readonly
 from controllers.camera import as_intrinsics_matrix, pixels_to_normalized
 from controllers.errors import (
     IllConditionedError,
-    InvalidInputError,
     NonFiniteError,
     ShapeMismatchError,
 )
@@ -51,16 +55,10 @@ GAMMA_RANGE = 1e8
 DEPTH_SPREAD = 1e12
 
 
-def _inputs(s_star, z, z_hat):
-    s = check_magnitude(as_points(s_star, "s_star"), "s_star")
-    n = s.shape[-2]
-    z, z_hat = as_depths(z, n, "z"), as_depths(z_hat, n, "z_hat")
-    _check_ratios(z, z_hat)
-    return s, z, z_hat
-
-
-def _check_ratios(z, z_hat) -> None:
-    """Refuse ẑ/z ratios the analysis cannot resolve, and subnormal or huge depths."""
+def check_depth_ratios(z: np.ndarray, z_hat: np.ndarray) -> None:
+    """Refuse (IllConditionedError) ẑ/z ratios γ outside [1/GAMMA_RANGE, GAMMA_RANGE],
+    subnormal or huge depths, and a layout whose depths span more than DEPTH_SPREAD; ``z``,
+    ``z_hat`` (..., n) validated depths (m)."""
     tiny, huge = np.finfo(float).tiny, 1.0 / np.finfo(float).tiny
     for name, a in (("z", z), ("z_hat", z_hat)):
         if np.any(a < tiny) or np.any(a > huge):
@@ -91,83 +89,126 @@ def _scale(z_hat) -> np.ndarray:
     return np.median(z_hat, axis=-1, keepdims=True)
 
 
-def _with_intrinsics(s_star, K, K_hat):
-    """(true normalized s, estimated normalized ŝ, H) for optional K, K̂ (see module doc)."""
-    if K is None:
-        if K_hat is not None:
-            raise InvalidInputError("K_hat given without K: pass the true K as well")
-        s = check_magnitude(as_points(s_star, "s_star"), "s_star")
-        return s, s, None
-    K = as_intrinsics_matrix(K, "K")
-    K_hat = K if K_hat is None else as_intrinsics_matrix(K_hat, "K_hat")
-    p = as_points(s_star, "s_star (pixels)")
-    s = check_magnitude(pixels_to_normalized(p, K), "K⁻¹p")
-    s_hat = check_magnitude(pixels_to_normalized(p, K_hat), "K̂⁻¹p")
-    H = (np.linalg.inv(K_hat) @ K)[:2, :2]
-    return s, s_hat, H
+@dataclass(frozen=True, eq=False)
+class Equilibrium:
+    """The validated inputs of the analysis at the equilibrium s = s* (eqs. 7–8), batched over
+    leading axes (which broadcast).
 
-
-def closed_loop_matrix(s_star, z, z_hat, K=None, K_hat=None) -> np.ndarray:
-    """Q = −L̂⁺ L at s = s* (eq. 8), 6×6; with K̂ ≠ K, Q = −L̂(ẑ, ŝ)⁺ H L(z, s).
-
-    H is the block-diagonal (2n×2n) matrix of the 2×2 block of K̂⁻¹K (ŝ̇ = H ṡ). Batched over
-    leading axes of ``z_hat``. Raises DegenerateLayoutError if L̂ is rank deficient.
+    Attributes (paper's symbols):
+      s:     s* (..., n, 2), the true desired points, normalized (K⁻¹p with pixels)
+      s_hat: ŝ* (..., n, 2), the points the controller sees (K̂⁻¹p; ``s`` itself when normalized)
+      z:     Z* (..., n), the true depths at the desired pose (m)
+      z_hat: Ẑ* (..., n), the assumed depths (m)
+      H:     the 2×2 block of K̂⁻¹K (ŝ̇ = H ṡ) with pixels, None with normalized points
+      intrinsics_known: K̂ = K (to numpy's allclose): Q11 and the sufficient condition apply
     """
-    Q, c = _scaled_closed_loop(s_star, z, z_hat, K, K_hat)
+
+    s: np.ndarray
+    s_hat: np.ndarray
+    z: np.ndarray
+    z_hat: np.ndarray
+    H: np.ndarray | None
+    intrinsics_known: bool
+
+
+def equilibrium(s_star, z, z_hat) -> Equilibrium:
+    """Validate normalized desired points ``s_star`` (..., n, 2) and the true / assumed depths
+    ``z``, ``z_hat`` (..., n) (m) into an :class:`Equilibrium` (intrinsics known)."""
+    s = check_magnitude(as_points(s_star, "s_star"), "s_star")
+    return _with_depths(s, s, None, True, z, z_hat)
+
+
+def equilibrium_from_pixels(p_star, z, z_hat, K, K_hat=None) -> Equilibrium:
+    """Validate desired points in pixels ``p_star`` (..., n, 2), the depths ``z``, ``z_hat``
+    (..., n) (m) and the true / estimated intrinsics ``K``, ``K_hat`` (3×3, ``K_hat``
+    defaulting to ``K``) into an :class:`Equilibrium`: s = K⁻¹p, ŝ = K̂⁻¹p, H = (K̂⁻¹K)₂ₓ₂."""
+    K = as_intrinsics_matrix(K, "K")
+    K_est = K if K_hat is None else as_intrinsics_matrix(K_hat, "K_hat")
+    p = as_points(p_star, "p_star (pixels)")
+    s = check_magnitude(pixels_to_normalized(p, K), "K⁻¹p")
+    s_hat = check_magnitude(pixels_to_normalized(p, K_est), "K̂⁻¹p")
+    H = (np.linalg.inv(K_est) @ K)[:2, :2]
+    known = K_hat is None or bool(np.allclose(K_est, K))
+    return _with_depths(s, s_hat, H, known, z, z_hat)
+
+
+def _with_depths(s, s_hat, H, known, z, z_hat) -> Equilibrium:
+    """The Equilibrium of validated points, once the depths are validated against them."""
+    n = s.shape[-2]
+    z = as_depths(z, n, "z")
+    z_hat = as_depths(z_hat, n, "z_hat")
+    check_depth_ratios(z, z_hat)
+    try:
+        np.broadcast_shapes(s.shape[:-1], z.shape, z_hat.shape)
+    except ValueError:
+        raise ShapeMismatchError(
+            f"batch axes of s_star {s.shape}, z {z.shape} and z_hat {z_hat.shape} do not broadcast"
+        ) from None
+    return Equilibrium(s, s_hat, z, z_hat, H, known)
+
+
+def closed_loop_matrix(s_star, z, z_hat) -> np.ndarray:
+    """Q = −L̂⁺ L at s = s* (eq. 8), 6×6, of normalized ``s_star`` and depths ``z``, ``z_hat``
+    (m); see :func:`closed_loop_matrix_at`."""
+    return closed_loop_matrix_at(equilibrium(s_star, z, z_hat))
+
+
+def closed_loop_matrix_at(eq: Equilibrium) -> np.ndarray:
+    """Q = −L̂⁺ L at s = s* (eq. 8), 6×6 (its off-diagonal blocks in m/rad and rad/m); with
+    K̂ ≠ K, Q = −L̂(ẑ, ŝ)⁺ H L(z, s).
+
+    H is the block-diagonal (2n×2n) matrix of ``eq.H`` (ŝ̇ = H ṡ). Batched over the leading
+    axes of ``eq``. Raises DegenerateLayoutError if L̂ is rank deficient.
+    """
+    Q, c = _scaled_closed_loop(eq)
     Q = Q.copy()
     Q[..., :3, 3:] *= c[..., None]  # undo the unit change: Q = T Q' T⁻¹, T = diag(cI, I)
     Q[..., 3:, :3] /= c[..., None]
     return Q
 
 
-def _scaled_closed_loop(s_star, z, z_hat, K=None, K_hat=None):
+def _scaled_closed_loop(eq: Equilibrium):
     """(Q', c): Q for the depths divided by c = median ẑ (same eigenvalues, see _scale)."""
-    s, s_hat, H = _with_intrinsics(s_star, K, K_hat)
-    n = s.shape[-2]
-    z = as_depths(z, n, "z")
-    z_hat = as_depths(z_hat, n, "z_hat")
-    _check_ratios(z, z_hat)
-    try:
-        np.broadcast_shapes(s.shape[:-1], z.shape, z_hat.shape)
-    except ValueError:
-        raise ShapeMismatchError(
-            f"batch axes of s_star {s.shape}, z {z.shape} and z_hat {z_hat.shape} do not "
-            "broadcast"
-        ) from None
-    c = _scale(z_hat)
-    zs, zhs = z / c, z_hat / c
-    L = interaction_matrix_unchecked(s, zs)
-    L_hat_pinv = checked_pseudo_inverse(s_hat, zhs)
-    if H is not None:
-        L = (L.reshape(*L.shape[:-2], n, 2, 6).swapaxes(-1, -2) @ H.T).swapaxes(-1, -2)
+    s, n = eq.s, eq.s.shape[-2]
+    c = _scale(eq.z_hat)
+    L = interaction_matrix_unchecked(s, eq.z / c)
+    L_hat_pinv = checked_pseudo_inverse(eq.s_hat, eq.z_hat / c)
+    if eq.H is not None:
+        L = (L.reshape(*L.shape[:-2], n, 2, 6).swapaxes(-1, -2) @ eq.H.T).swapaxes(-1, -2)
         L = L.reshape(*L.shape[:-3], 2 * n, 6)
     return -L_hat_pinv @ L, c
 
 
-def closed_loop_eigenvalues(s_star, z, z_hat, K=None, K_hat=None) -> np.ndarray:
-    """The six eigenvalues of Q = −L̂⁺L (eq. 8), sorted by decreasing real part.
+def closed_loop_eigenvalues(s_star, z, z_hat) -> np.ndarray:
+    """The six eigenvalues of Q = −L̂⁺L (eq. 8) of normalized ``s_star`` (n, 2) and the true
+    and assumed depths ``z``, ``z_hat`` (n,) (m); see :func:`closed_loop_eigenvalues_at`."""
+    return closed_loop_eigenvalues_at(equilibrium(s_star, z, z_hat))
 
-    ``s_star``: (n, 2) normalized coordinates, or pixels when ``K`` is given; ``z``, ``z_hat``:
-    (n,) true and assumed depths at the desired pose; ``K_hat``: estimated intrinsics
-    (defaults to ``K``). Stable iff all real parts are < 0.
-    """
-    eig = np.linalg.eigvals(_scaled_closed_loop(s_star, z, z_hat, K, K_hat)[0])
+
+def closed_loop_eigenvalues_at(eq: Equilibrium) -> np.ndarray:
+    """The six eigenvalues of Q (eq. 8) at ``eq``, sorted by decreasing real part, batched
+    (dimensionless: the closed-loop rates of ė = λQe are λ times them). Stable iff all real
+    parts are < 0."""
+    eig = np.linalg.eigvals(_scaled_closed_loop(eq)[0])
     order = np.argsort(-eig.real, axis=-1, kind="stable")
     return np.take_along_axis(eig, order, axis=-1)
 
 
 def q11_matrix(s_star, z, z_hat) -> np.ndarray:
-    """Q11 = −Â^\\ Γ Â (section III-A), 3×3, known intrinsics; batched over ``z_hat``'s axes.
+    """Q11 = −Â^\\ Γ Â (section III-A), 3×3, known intrinsics, of normalized ``s_star`` and
+    depths ``z``, ``z_hat`` (m); batched over their leading axes.
 
     Â = A(ẑ, s*) and Â^\\ = the first three rows of L̂⁺ = [A(ẑ, s*) B(s*)]⁺. Since ΓÂ = A(z, s*),
     Q11 = −Â^\\ A(z, s*).
     """
-    s, z, z_hat = _inputs(s_star, z, z_hat)
-    return _q11(s, z, z_hat)
+    eq = equilibrium(s_star, z, z_hat)
+    return q11_matrix_unchecked(eq.s, eq.z, eq.z_hat)
 
 
-def _q11(s, z, z_hat):
-    """Q11 of validated inputs, on depths of order 1 (Q11 is invariant, see _scale)."""
+def q11_matrix_unchecked(s: np.ndarray, z: np.ndarray, z_hat: np.ndarray) -> np.ndarray:
+    """Q11 (section III-A) of inputs already validated (s (..., n, 2) normalized, z and ẑ
+    (..., n) > 0 in m, ratios checked), computed on depths of order 1 (Q11 is invariant, see
+    _scale); raises DegenerateLayoutError if L̂ is rank deficient."""
     c = _scale(z_hat)
     A_hat_pinv = checked_pseudo_inverse(s, z_hat / c)[..., :3, :]
     return -A_hat_pinv @ A_matrix(s, z / c)
@@ -243,40 +284,64 @@ class SufficientCondition:
 
 
 def sufficient_mu(s_star, z_hat) -> np.ndarray:
-    """μ_i = ‖Â_i^\\ Â_i‖₂ for Â = A(ẑ, s*) (section III-A.2), batched; shape (..., n)."""
+    """μ_i = ‖Â_i^\\ Â_i‖₂ for Â = A(ẑ, s*) (section III-A.2, eq. 11), batched; ``s_star``
+    normalized (..., n, 2), ``z_hat`` (..., n) (m); shape (..., n), dimensionless."""
     s = check_magnitude(as_points(s_star, "s_star"), "s_star")
+    z_hat = as_depths(z_hat, s.shape[-2], "z_hat")
+    check_depth_ratios(z_hat, z_hat)
+    return _mu(s, z_hat)
+
+
+def _mu(s: np.ndarray, z_hat: np.ndarray) -> np.ndarray:
+    """μ (..., n) of validated s, ẑ (see sufficient_mu)."""
+    return np.linalg.norm(sufficient_blocks_unchecked(s, z_hat), ord=2, axis=(-2, -1))
+
+
+def sufficient_blocks_unchecked(s: np.ndarray, z_hat: np.ndarray) -> np.ndarray:
+    """P_i = Â_i^\\ Â_i (..., n, 3, 3) (section III-A.2) of inputs already validated (s
+    (..., n, 2) normalized, ẑ (..., n) > 0 in m, ratios checked): Â_i the 2×3 block of point i
+    of Â = A(ẑ, s*), Â_i^\\ its 3×2 block of Â^\\ (the first three rows of L̂⁺). Σ_i P_i = I
+    and μ_i = ‖P_i‖₂ (eq. 11); dimensionless (invariant under a common depth unit)."""
     n = s.shape[-2]
-    z_hat = as_depths(z_hat, n, "z_hat")
-    _check_ratios(z_hat, z_hat)
-    z_hat = z_hat / _scale(z_hat)  # μ is invariant under a common depth unit
+    z_hat = z_hat / _scale(z_hat)
     A_hat = A_matrix(s, z_hat)
     A_hat_pinv = checked_pseudo_inverse(s, z_hat)[..., :3, :]
     Ai = A_hat.reshape(*A_hat.shape[:-2], n, 2, 3)
     Aip = np.moveaxis(A_hat_pinv.reshape(*A_hat_pinv.shape[:-2], 3, n, 2), -2, -3)
-    return np.linalg.norm(Aip @ Ai, ord=2, axis=(-2, -1))
+    return Aip @ Ai
+
+
+def _psi(gamma: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """ψ_i = γ_i/γ_j (section III-A.2), batched: γ (..., n), reference points j (...,)."""
+    return gamma / np.take_along_axis(gamma, np.asarray(j)[..., None], axis=-1)
 
 
 def sufficient_condition(s_star, z, z_hat, j: int | None = None) -> SufficientCondition:
     """The sufficient condition Σ_{i≠j} μ_i|δ_i| < 1 (eq. 11) and the uniform bound (eq. 12).
 
     ``s_star``: (n, 2) normalized desired points; ``z``, ``z_hat``: (n,) true and assumed
-    depths. ``j`` (0-based) overrides the reference point (default argmax μ, the paper's choice).
-    Valid for known intrinsics only.
+    depths (m). ``j`` (0-based) overrides the reference point (default argmax μ, the paper's
+    choice). Valid for known intrinsics only.
     """
-    s, z, z_hat = _inputs(s_star, z, z_hat)
-    if s.ndim != 2 or z.ndim != 1 or z_hat.ndim != 1:
+    eq = equilibrium(s_star, z, z_hat)
+    if eq.s.ndim != 2 or eq.z.ndim != 1 or eq.z_hat.ndim != 1:
         raise ShapeMismatchError(
             "sufficient_condition takes one layout: s_star (n, 2), z and z_hat (n,); got "
-            f"{s.shape}, {z.shape}, {z_hat.shape} (use sufficient_mu for batches)"
+            f"{eq.s.shape}, {eq.z.shape}, {eq.z_hat.shape} (use sufficient_mu for batches)"
         )
-    n = s.shape[0]
     if j is not None:
-        j = as_index(j, n, "reference point j")
-    mu = sufficient_mu(s, z_hat)
+        j = as_index(j, eq.s.shape[0], "reference point j")
+    return _sufficient(eq, j)
+
+
+def _sufficient(eq: Equilibrium, j: int | None) -> SufficientCondition:
+    """The sufficient condition of one validated layout (see sufficient_condition)."""
+    n = eq.s.shape[0]
+    mu = _mu(eq.s, eq.z_hat)
     if j is None:
         j = int(np.argmax(mu))
-    gamma = z_hat / z
-    psi = gamma / gamma[j]
+    gamma = eq.z_hat / eq.z
+    psi = _psi(gamma, j)
     delta = psi - 1.0
     others = np.arange(n) != j
     mu_o = mu[others]
@@ -358,17 +423,57 @@ class StabilityVerdict:
         }
 
 
-def predict(s_star, z, z_hat, K=None, K_hat=None) -> StabilityVerdict:
-    """Everything the analysis says at s = s*: eig(Q), Routh–Hurwitz and the sufficient margin.
+def predict(s_star, z, z_hat) -> StabilityVerdict:
+    """Everything the analysis says at s = s* of normalized ``s_star`` (n, 2) and the depths
+    ``z``, ``z_hat`` (n,) (m); see :func:`predict_at` (pixels and K, K̂: ``predict_at(
+    equilibrium_from_pixels(p_star, z, z_hat, K, K_hat))``)."""
+    return predict_at(equilibrium(s_star, z, z_hat))
 
-    Arguments as in :func:`closed_loop_eigenvalues`. When K̂ ≠ K only the eigenvalues apply.
-    """
-    eig = closed_loop_eigenvalues(s_star, z, z_hat, K, K_hat)
-    if eig.ndim != 1:
-        raise ShapeMismatchError("predict takes one layout: s_star (n, 2), z and z_hat (n,)")
-    known = K_hat is None or np.allclose(as_intrinsics_matrix(K_hat, "K_hat"), K)
-    if not known:
-        return StabilityVerdict(readonly(eig, dtype=None), None, None, intrinsics_known=False)
-    s = s_star if K is None else pixels_to_normalized(as_points(s_star), K)
-    rh = bool(routh_hurwitz_stable(q11_matrix(s, z, z_hat)))
-    return StabilityVerdict(readonly(eig, dtype=None), rh, sufficient_condition(s, z, z_hat))
+
+def predict_at(eq: Equilibrium) -> StabilityVerdict:
+    """eig(Q) (eq. 8), Routh–Hurwitz on Q11 (section III-A.1) and the sufficient condition
+    (eqs. 11–12) at one validated layout ``eq``; when K̂ ≠ K only the eigenvalues apply."""
+    if eq.s.ndim != 2 or eq.z.ndim != 1 or eq.z_hat.ndim != 1:
+        raise ShapeMismatchError(
+            "predict takes one layout: s_star (n, 2), z and z_hat (n,) (predict_batch for many)"
+        )
+    eig = readonly(closed_loop_eigenvalues_at(eq), dtype=None)
+    if not eq.intrinsics_known:
+        return StabilityVerdict(eig, None, None, intrinsics_known=False)
+    rh = bool(routh_hurwitz_stable(q11_matrix_unchecked(eq.s, eq.z, eq.z_hat)))
+    return StabilityVerdict(eig, rh, _sufficient(eq, None))
+
+
+@dataclass(frozen=True, eq=False)
+class BatchVerdict:
+    """:func:`predict` over a batch of layouts (...,): max Re eig(Q) (eq. 8, dimensionless);
+    with known intrinsics the Routh–Hurwitz verdict on Q11 (section III-A.1, bool) and the
+    sufficient margin Σ_{i≠j} μ_i|δ_i| (eq. 11, j = argmax μ, dimensionless), else None."""
+
+    max_real: np.ndarray
+    routh_hurwitz: np.ndarray | None
+    margin: np.ndarray | None
+
+    @property
+    def stable(self) -> np.ndarray:
+        """All real parts of eig(Q) < 0 (bool, (...,))."""
+        return self.max_real < 0.0
+
+
+def predict_batch(s_star, z, z_hat) -> BatchVerdict:
+    """:func:`predict` of many layouts at once: normalized ``s_star`` (..., n, 2), depths
+    ``z``, ``z_hat`` (..., n) (m); see :func:`predict_batch_at`."""
+    return predict_batch_at(equilibrium(s_star, z, z_hat))
+
+
+def predict_batch_at(eq: Equilibrium) -> BatchVerdict:
+    """The verdicts of :func:`predict_at` for every layout of a batched ``eq``, vectorized: one
+    batched eigen-decomposition of Q (eq. 8), Routh–Hurwitz on the batched Q11 (section
+    III-A.1) and the margin of eq. 11 (with the reference j = argmax μ of each layout)."""
+    max_real = np.linalg.eigvals(_scaled_closed_loop(eq)[0]).real.max(axis=-1)
+    if not eq.intrinsics_known:
+        return BatchVerdict(max_real, None, None)
+    rh = routh_hurwitz_stable(q11_matrix_unchecked(eq.s, eq.z, eq.z_hat))
+    mu = _mu(eq.s, eq.z_hat)
+    delta = _psi(eq.z_hat / eq.z, np.argmax(mu, axis=-1)) - 1.0  # δ_j = 0
+    return BatchVerdict(max_real, rh, (mu * np.abs(delta)).sum(axis=-1))

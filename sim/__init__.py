@@ -12,7 +12,7 @@
 
 Headless rendering: ``MUJOCO_GL`` defaults to ``egl`` (set here, before MuJoCo is imported by
 any ``sim`` module); a user's own setting wins. A bad setting does not break the import
-(:mod:`sim._mujoco`): rendering then raises RenderingUnavailableError naming the problem.
+(:mod:`sim.gl`): rendering then raises RenderingUnavailableError naming the problem.
 """
 
 import os
@@ -21,5 +21,5 @@ import sys
 if "mujoco" not in sys.modules:
     os.environ.setdefault("MUJOCO_GL", "egl")
 # else: mujoco was imported before sim and its GL backend is already chosen; setting MUJOCO_GL
-# now would only make later messages name a platform that was never tried. sim._mujoco reads
-# the backend MuJoCo actually chose and rendering says so (sim._mujoco.require_rendering).
+# now would only make later messages name a platform that was never tried. sim.gl reads
+# the backend MuJoCo actually chose and rendering says so (sim.gl.require_rendering).

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.camera import R_MJCAM_CAM
-from sim._mujoco import mujoco
 from sim.geometry import as_transform, make_transform
+from sim.gl import mujoco
 from sim.robot_description import ARM_JOINT_NAMES
 from sim.scene import WRIST_CAMERA
 
@@ -103,5 +103,10 @@ def solve_camera_ik(
         if step > 0.3:
             dq *= 0.3 / step
         q = np.clip(q + dq, lim[:, 0], lim[:, 1])
-    return IKResult(q=q, converged=bool(ep < 1e-4 and er < 1e-4), position_error=ep,
-                    rotation_error=er, iterations=it)
+    return IKResult(
+        q=q,
+        converged=bool(ep < 1e-4 and er < 1e-4),
+        position_error=ep,
+        rotation_error=er,
+        iterations=it,
+    )

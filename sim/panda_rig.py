@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.errors import ConfigurationError
 from controllers.kinematics import (
     DLSConfig,
     PandaKinematics,
     inverse_kinematics,
     twist_to_joint_velocities,
 )
-from controllers.rig import Frame, RigCommand
+from controllers.rig import Frame, RigCommand, check_joint_speed_limit
 from sim.robot_description import (
     ARM_JOINT_NAMES,
     FINGER_JOINT_NAMES,
@@ -62,15 +61,9 @@ class PandaRig:
         """``joint_velocity_limit`` (rad/s): a fault option, every |q̇_i| clipped to it after the
         DLS solution (a drive that saturates: the direction of q̇ is not kept, the achieved
         camera twist is J q̇ of the clipped q̇ and the command says ``saturated``)."""
-        if joint_velocity_limit is not None and not (
-            isinstance(joint_velocity_limit, int | float)
-            and not isinstance(joint_velocity_limit, bool)
-            and np.isfinite(joint_velocity_limit)
-            and joint_velocity_limit > 0
-        ):
-            raise ConfigurationError(
-                f"joint_velocity_limit must be a finite number > 0 rad/s, got "
-                f"{joint_velocity_limit!r}"
+        if joint_velocity_limit is not None:
+            joint_velocity_limit = check_joint_speed_limit(
+                joint_velocity_limit, "joint_velocity_limit"
             )
         self.joint_velocity_limit = joint_velocity_limit
         self.world = world

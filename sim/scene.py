@@ -22,8 +22,8 @@ import numpy as np
 
 from controllers.camera import R_MJCAM_CAM, Intrinsics
 from controllers.errors import ConfigurationError
-from sim._mujoco import mujoco
 from sim.geometry import as_transform, look_at_optical
+from sim.gl import mujoco
 from sim.robot_description import (
     ARM_JOINT_NAMES,
     FINGER_JOINT_NAMES,
@@ -161,8 +161,9 @@ def _configure_robot(spec: mujoco.MjSpec, q_fingers: float) -> None:
     dark = _material(spec, "robot_dark", (0.15, 0.15, 0.15, 1.0), specular=0.3, shininess=0.4)
     for geom in spec.geoms:
         parent = geom.parent.name
-        geom.material = dark if parent in ("panda_link7", "panda_leftfinger",
-                                           "panda_rightfinger") else grey
+        geom.material = (
+            dark if parent in ("panda_link7", "panda_leftfinger", "panda_rightfinger") else grey
+        )
 
 
 def _urdf_limits() -> tuple[dict[str, float], dict[str, float]]:
@@ -189,42 +190,98 @@ def _add_wrist_camera(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
     # A camera housing behind the optical centre (visual only, outside the view frustum).
     housing = _material(spec, "camera_housing", (0.1, 0.1, 0.12, 1.0))
     p = T_HAND_CAM[:3, 3] + np.array([0.0, 0.0, -0.022])
-    _visual_geom(hand, name="wrist_cam_housing", type=mujoco.mjtGeom.mjGEOM_BOX,
-                 size=[0.013, 0.045, 0.02], pos=p, material=housing)
-    _visual_geom(hand, name="wrist_cam_bracket", type=mujoco.mjtGeom.mjGEOM_BOX,
-                 size=[0.012, 0.02, 0.012], pos=[0.042, 0.0, p[2]], material=housing)
+    _visual_geom(
+        hand,
+        name="wrist_cam_housing",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.013, 0.045, 0.02],
+        pos=p,
+        material=housing,
+    )
+    _visual_geom(
+        hand,
+        name="wrist_cam_bracket",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.012, 0.02, 0.012],
+        pos=[0.042, 0.0, p[2]],
+        material=housing,
+    )
 
 
 def _add_lab(spec: mujoco.MjSpec, target_xy: np.ndarray) -> None:
     wb = spec.worldbody
-    spec.add_texture(name="floor_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
-                     rgb1=[0.32, 0.34, 0.36], rgb2=[0.38, 0.40, 0.42])
-    floor = _material(spec, "floor", (1, 1, 1, 1), texture="floor_tex", texrepeat=(6, 6),
-                      texuniform=True, reflectance=0.0)
-    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=256,
-                     rgb1=[0.75, 0.78, 0.82], rgb2=[0.35, 0.38, 0.42])
-    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[4, 4, 0.05],
-                pos=[0, 0, FLOOR_Z], material=floor)
+    spec.add_texture(
+        name="floor_tex",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=512,
+        height=512,
+        rgb1=[0.32, 0.34, 0.36],
+        rgb2=[0.38, 0.40, 0.42],
+    )
+    floor = _material(
+        spec,
+        "floor",
+        (1, 1, 1, 1),
+        texture="floor_tex",
+        texrepeat=(6, 6),
+        texuniform=True,
+        reflectance=0.0,
+    )
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        width=256,
+        height=256,
+        rgb1=[0.75, 0.78, 0.82],
+        rgb2=[0.35, 0.38, 0.42],
+    )
+    wb.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[4, 4, 0.05],
+        pos=[0, 0, FLOOR_Z],
+        material=floor,
+    )
     wall = _material(spec, "wall", (0.80, 0.80, 0.76, 1.0), specular=0.0)
-    _visual_geom(wb, name="back_wall", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 3.0, 1.4],
-                 pos=[3.0, 0, FLOOR_Z + 1.4], material=wall)
-    _visual_geom(wb, name="side_wall", type=mujoco.mjtGeom.mjGEOM_BOX, size=[3.0, 0.02, 1.4],
-                 pos=[0, 3.0, FLOOR_Z + 1.4], material=wall)
+    _visual_geom(
+        wb,
+        name="back_wall",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.02, 3.0, 1.4],
+        pos=[3.0, 0, FLOOR_Z + 1.4],
+        material=wall,
+    )
+    _visual_geom(
+        wb,
+        name="side_wall",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[3.0, 0.02, 1.4],
+        pos=[0, 3.0, FLOOR_Z + 1.4],
+        material=wall,
+    )
     wood = _material(spec, "table_top", (0.55, 0.42, 0.30, 1.0), specular=0.1)
     metal = _material(spec, "table_leg", (0.25, 0.25, 0.27, 1.0), specular=0.4)
 
     def table(name: str, cx: float, cy: float, hx: float, hy: float) -> None:
-        wb.add_geom(name=f"{name}_top", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, 0.02],
-                    pos=[cx, cy, -0.02], material=wood)
+        wb.add_geom(
+            name=f"{name}_top",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[hx, hy, 0.02],
+            pos=[cx, cy, -0.02],
+            material=wood,
+        )
         leg_h = (-0.04 - FLOOR_Z) / 2
         for sx in (-1, 1):
             for sy in (-1, 1):
-                wb.add_geom(name=f"{name}_leg_{sx}{sy}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                            size=[0.025, 0.025, leg_h],
-                            pos=[cx + sx * (hx - 0.05), cy + sy * (hy - 0.05), FLOOR_Z + leg_h],
-                            material=metal)
+                wb.add_geom(
+                    name=f"{name}_leg_{sx}{sy}",
+                    type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[0.025, 0.025, leg_h],
+                    pos=[cx + sx * (hx - 0.05), cy + sy * (hy - 0.05), FLOOR_Z + leg_h],
+                    material=metal,
+                )
 
     table("robot_table", 0.05, 0.0, 0.40, 0.35)
     table("target_table", float(target_xy[0]), float(target_xy[1]), 0.35, 0.45)
@@ -242,51 +299,102 @@ def _add_target(spec: mujoco.MjSpec, target: Target, T_world_target: np.ndarray)
     T = as_transform(T_world_target, "T_world_target")
     body = spec.worldbody.add_body(name=TARGET_BODY, pos=T[:3, 3], quat=_mat2quat(T[:3, :3]))
     w, h = target.plate_size
-    white = _material(spec, "target_white", (0.95, 0.95, 0.95, 1.0), specular=0.0,
-                      shininess=0.0, emission=0.25)
-    black = _material(spec, "target_black", (0.02, 0.02, 0.02, 1.0), specular=0.0,
-                      shininess=0.0)
+    white = _material(
+        spec, "target_white", (0.95, 0.95, 0.95, 1.0), specular=0.0, shininess=0.0, emission=0.25
+    )
+    black = _material(spec, "target_black", (0.02, 0.02, 0.02, 1.0), specular=0.0, shininess=0.0)
     grey = _material(spec, "target_stand", (0.35, 0.35, 0.38, 1.0), specular=0.3)
     if target.style is TargetStyle.TEXTURE:
         rows, cols = texture_shape(target)
         img = texture_image(target)
-        tex = spec.add_texture(name="target_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                               width=cols, height=rows, nchannel=3)
+        tex = spec.add_texture(
+            name="target_tex",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            width=cols,
+            height=rows,
+            nchannel=3,
+        )
         tex.data = np.ascontiguousarray(img).tobytes()
-        plate = _material(spec, "target_plate", (1, 1, 1, 1), texture="target_tex",
-                          specular=0.0, shininess=0.0, emission=0.25)
-        _visual_geom(body, name="target_face", type=mujoco.mjtGeom.mjGEOM_PLANE,
-                     size=[w / 2, h / 2, 0.01], pos=[0, 0, 0], material=plate)
+        plate = _material(
+            spec,
+            "target_plate",
+            (1, 1, 1, 1),
+            texture="target_tex",
+            specular=0.0,
+            shininess=0.0,
+            emission=0.25,
+        )
+        _visual_geom(
+            body,
+            name="target_face",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[w / 2, h / 2, 0.01],
+            pos=[0, 0, 0],
+            material=plate,
+        )
         back_z = 0.0
     else:
-        _visual_geom(body, name="target_face", type=mujoco.mjtGeom.mjGEOM_BOX,
-                     size=[w / 2, h / 2, 0.001], pos=[0, 0, -0.001], material=white)
+        _visual_geom(
+            body,
+            name="target_face",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[w / 2, h / 2, 0.001],
+            pos=[0, 0, -0.001],
+            material=white,
+        )
         for i, (p, r) in enumerate(zip(target.points, target.radii)):
             card = 2.2 * r
             z_card = p[2] - 0.001  # card front face 1 mm behind the disc face
-            _visual_geom(body, name=f"dot{i}_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                         size=[r, 0.0005], pos=[p[0], p[1], p[2] - 0.0005], material=black)
-            _visual_geom(body, name=f"dot{i}_card", type=mujoco.mjtGeom.mjGEOM_BOX,
-                         size=[card, card, 0.002], pos=[p[0], p[1], z_card - 0.002],
-                         material=white)
+            _visual_geom(
+                body,
+                name=f"dot{i}_disc",
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                size=[r, 0.0005],
+                pos=[p[0], p[1], p[2] - 0.0005],
+                material=black,
+            )
+            _visual_geom(
+                body,
+                name=f"dot{i}_card",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[card, card, 0.002],
+                pos=[p[0], p[1], z_card - 0.002],
+                material=white,
+            )
             post_len = z_card - 0.004
             if post_len > 1e-4:
-                _visual_geom(body, name=f"dot{i}_post", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                             size=[0.35 * r, post_len / 2], pos=[p[0], p[1], post_len / 2],
-                             material=grey)
+                _visual_geom(
+                    body,
+                    name=f"dot{i}_post",
+                    type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                    size=[0.35 * r, post_len / 2],
+                    pos=[p[0], p[1], post_len / 2],
+                    material=grey,
+                )
         back_z = -0.002
     # Backing board and a stand down to the target table top (world z = 0).
-    _visual_geom(body, name="target_board", type=mujoco.mjtGeom.mjGEOM_BOX,
-                 size=[w / 2 + 0.01, h / 2 + 0.01, 0.006], pos=[0, 0, back_z - 0.007],
-                 material=grey)
+    _visual_geom(
+        body,
+        name="target_board",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[w / 2 + 0.01, h / 2 + 0.01, 0.006],
+        pos=[0, 0, back_z - 0.007],
+        material=grey,
+    )
     foot_t = -T[:3, :3].T @ np.array([0.0, 0.0, T[2, 3]])  # vector to the table top, target frame
     length = float(np.linalg.norm(foot_t))
     if length > 0.05:
         mid = foot_t / 2 + np.array([0.0, 0.0, back_z - 0.03])
         direction = foot_t / length
-        _visual_geom(body, name="target_post", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                     size=[0.015, length / 2], pos=mid,
-                     quat=_mat2quat(_z_to(direction)), material=grey)
+        _visual_geom(
+            body,
+            name="target_post",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[0.015, length / 2],
+            pos=mid,
+            quat=_mat2quat(_z_to(direction)),
+            material=grey,
+        )
 
 
 def _z_to(d: np.ndarray) -> np.ndarray:
@@ -304,8 +412,9 @@ def _add_overview_camera(spec: mujoco.MjSpec, target_pos: np.ndarray) -> None:
     look = 0.5 * (np.array([0.3, 0.0, 0.35]) + target_pos)
     eye = look + np.array([-0.35, -1.9, 0.75])
     T = look_at_optical(eye, look)
-    cam = spec.worldbody.add_camera(name=OVERVIEW_CAMERA, pos=eye,
-                                    quat=_mat2quat(T[:3, :3] @ R_MJCAM_CAM))
+    cam = spec.worldbody.add_camera(
+        name=OVERVIEW_CAMERA, pos=eye, quat=_mat2quat(T[:3, :3] @ R_MJCAM_CAM)
+    )
     cam.fovy = 50.0
 
 

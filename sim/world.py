@@ -29,8 +29,8 @@ from controllers.errors import (
     ShapeMismatchError,
 )
 from controllers.lie import invert
-from sim._mujoco import GL_HELP, mujoco, require_rendering
 from sim.geometry import as_transform, make_transform, transform_points
+from sim.gl import GL_HELP, mujoco, require_rendering
 from sim.robot_description import ARM_JOINT_NAMES, HAND_LINK
 from sim.scene import (
     OVERVIEW_CAMERA,
@@ -122,8 +122,9 @@ class World:
 
     def __init__(self, config: WorldConfig = WorldConfig()) -> None:
         self._config = config
-        self._spec = build_spec(config.target, config.T_world_target, config.camera,
-                                config.timestep)
+        self._spec = build_spec(
+            config.target, config.T_world_target, config.camera, config.timestep
+        )
         self._model = self._spec.compile()
         self._data = mujoco.MjData(self._model)
         m = self._model

@@ -1,83 +1,139 @@
-"""Tests of the free-flying camera simulator (scenarios/free_camera.py)."""
+"""Tests of the free-flying camera through the one runner (scenarios.core.runner.run on a
+``world = "free_camera"`` scenario) and of its batch twin (controllers.batch.servo_batch with
+the settings scenarios.paper.common reads from the same scenario)."""
 
 from __future__ import annotations
+
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from controllers.camera import Intrinsics
-from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
-from controllers.lie import se3_exp, se3_exp_batch, so3_log, so3_log_batch
-from controllers.outcome import Outcome, OutcomeCriteria
-from scenarios.paper.free_camera import (
-    FreeCameraConfig,
-    FreeCameraScene,
-    initial_pose,
-    simulate,
-    simulate_batch,
+from controllers.batch import servo_batch
+from controllers.depth import ExactDepth, ExplicitDepth
+from controllers.errors import (
+    ConfigurationError,
+    InvalidInputError,
+    NonPositiveDepthError,
+    ShapeMismatchError,
 )
+from controllers.ibvs import ConstantGain, TwistLimit
+from controllers.lie import offset_pose, se3_exp, se3_exp_batch, so3_log, so3_log_batch
+from controllers.outcome import Outcome, OutcomeCriteria
+from scenarios.core.runner import RunOptions, run
+from scenarios.core.scenario import Scenario
+from scenarios.paper import common as pc
+from sim.scene import CameraConfig
 
-K = Intrinsics.from_fovy(45.0, 640, 480)
+CAMERA = CameraConfig(width=640, height=480, fovy_deg=45.0)
 S = np.array([[0.2, 0.15], [0.25, -0.14], [-0.3, -0.2], [-0.25, 0.22], [-0.05, -0.07], [0, 0.01]])
 Z = np.array([0.91, 0.83, 0.87, 0.86, 0.91, 0.89])
 X = Z[:, None] * np.c_[S, np.ones(6)]
-T0 = initial_pose(np.full(3, -1e-3), np.radians([0.48, 0.96, 1.44]))
+T_START, R_START = (-1e-3, -1e-3, -1e-3), tuple(np.radians([0.48, 0.96, 1.44]))
+T0 = offset_pose(np.eye(4), T_START, R_START)  # the start in the desired camera frame
 CRIT = OutcomeCriteria(max_iterations=400)
 
 
+def scenario(depth=None, points=X, **fields) -> Scenario:
+    """The test problem on the free camera: λ = 1 s⁻¹, Δt = 0.2 s, no saturation, 400 steps."""
+    kw = dict(
+        world="free_camera",
+        features="ideal",
+        camera=CAMERA,
+        gain=ConstantGain(1.0),
+        control_period=0.2,
+        limit=TwistLimit(math.inf, math.inf),
+        initial_translation=T_START,
+        initial_rotation=R_START,
+        criteria=CRIT,
+        steps=CRIT.max_iterations,
+    )
+    kw.update(fields)
+    return Scenario.from_points("free_test", points, ExactDepth() if depth is None else depth, **kw)
+
+
 def test_exact_depth_converges_exponentially():
-    scene = FreeCameraScene(X, Z, K, 640, 480)
-    run = simulate(scene, T0, FreeCameraConfig(lam=1.0, dt=0.2, criteria=CRIT))
-    assert run.outcome is Outcome.CONVERGED
+    res = run(scenario(), RunOptions())
+    assert res.outcome is Outcome.CONVERGED
     # ẑ = z: Q = −I, the error shrinks by ≈ (1 − λΔt) per iteration near the goal
-    fe = run.feature_error_px
-    ratio = fe[21] / fe[20]
-    assert ratio == pytest.approx(0.8, abs=0.02)
-    assert np.linalg.norm(run.translation[-1]) < CRIT.translation_tol
+    fe = res.trace.feature_error_px
+    assert fe[21] / fe[20] == pytest.approx(0.8, abs=0.02)
+    assert np.linalg.norm(res.trace.translation_error[-1]) < CRIT.translation_tol
 
 
 def test_records_are_consistent():
-    scene = FreeCameraScene(X, np.full(6, 0.88), K, 640, 480)
-    run = simulate(scene, T0, FreeCameraConfig(lam=1.0, dt=0.2, criteria=CRIT))
-    n = run.iterations
-    assert run.s.shape == (n, 6, 2) and run.v.shape == (n, 6) and run.thetau.shape == (n, 3)
-    np.testing.assert_allclose(run.v, -1.0 * run.e)
-    np.testing.assert_allclose(run.translation[0], T0[:3, 3])
-    np.testing.assert_allclose(run.thetau[0], np.radians([0.48, 0.96, 1.44]), atol=1e-12)
-    # iteration 1 is iteration 0 moved by exp(Δt v_0)
-    T1 = T0 @ se3_exp(0.2 * run.v[0])
-    np.testing.assert_allclose(run.translation[1], T1[:3, 3], atol=1e-15)
+    res = run(scenario(ExplicitDepth((0.88,) * 6)), RunOptions())
+    tr = res.trace
+    n = res.iterations
+    assert tr.pixels.shape == (n, 6, 2) and tr.twist.shape == (n, 6)
+    assert tr.rotation_error.shape == (n, 3) and tr.task_error.shape == (n, 6)
+    np.testing.assert_allclose(tr.twist, -1.0 * tr.task_error)
+    np.testing.assert_allclose(tr.translation_error[0], T_START, atol=1e-12)
+    np.testing.assert_allclose(tr.rotation_error[0], R_START, atol=1e-12)
+    # iteration 1 is iteration 0 moved by exp(Δt v_0) (body twist, desired camera frame)
+    T1 = T0 @ se3_exp(0.2 * tr.twist[0])
+    np.testing.assert_allclose(tr.translation_error[1], T1[:3, 3], atol=1e-12)
 
 
 def test_noise_is_seeded():
-    scene = FreeCameraScene(X, np.full(6, 0.88), K, 640, 480)
-    cfg = FreeCameraConfig(lam=1.0, dt=0.2, noise_px=1.0, seed=7, criteria=CRIT)
-    a, b = simulate(scene, T0, cfg), simulate(scene, T0, cfg)
-    np.testing.assert_array_equal(a.feature_error_px, b.feature_error_px)
-    c = simulate(scene, T0, FreeCameraConfig(lam=1.0, dt=0.2, noise_px=1.0, seed=8, criteria=CRIT))
-    assert not np.array_equal(a.feature_error_px[:50], c.feature_error_px[:50])
+    scn = scenario(ExplicitDepth((0.88,) * 6), noise_px=1.0)
+    a, b = run(scn, RunOptions(seed=7)), run(scn, RunOptions(seed=7))
+    np.testing.assert_array_equal(a.trace.feature_error_px, b.trace.feature_error_px)
+    c = run(scn, RunOptions(seed=8))
+    assert not np.array_equal(a.trace.feature_error_px[:50], c.trace.feature_error_px[:50])
 
 
 def test_features_lost_when_leaving_image():
     # a camera 0.5 m to the side: the points are out of the image at once
-    scene = FreeCameraScene(X, Z, K, 640, 480)
-    T = np.eye(4)
-    T[0, 3] = 0.5
-    run = simulate(scene, T, FreeCameraConfig(criteria=CRIT))
-    assert run.outcome is Outcome.FEATURES_LOST and run.outcome_iteration == 0
+    res = run(scenario(initial_translation=(0.5, 0, 0), initial_rotation=(0, 0, 0)), RunOptions())
+    assert res.outcome is Outcome.FEATURES_LOST and res.outcome_iteration == 0
 
 
-def test_batch_matches_single_runs():
+@pytest.mark.parametrize(
+    "factors, noise_px",
+    [((1.0, 1.0, 1.0, 1.0), 0.0), ((1.05, 0.95, 1.02, 0.98), 0.0), ((1.0, 1.0, 1.0, 1.0), 0.5)],
+)
+def test_batch_with_the_scenario_settings_matches_the_runner(factors, noise_px):
+    """servo_batch with pc.batch_problem / pc.batch_settings of a scenario runs what the
+    runner runs: same outcomes, iterations and errors (K̂ from the factors; run b draws its
+    noise from the seed the runner is given)."""
     rng = np.random.default_rng(3)
     zh = 0.88 * (1 + rng.uniform(-0.08, 0.08, (8, 6)))
-    cfg = FreeCameraConfig(lam=1.0, dt=0.2, criteria=CRIT)
-    res = simulate_batch(X, zh, T0, K, 640, 480, cfg, keep_series=True)
+    base = scenario(ExplicitDepth(tuple(zh[0])), intrinsics_factors=factors)
+    Xd, z0, T0d = pc.batch_problem(base)
+    np.testing.assert_allclose(Xd, X, atol=1e-12)
+    np.testing.assert_allclose(z0, zh[0])
+    np.testing.assert_allclose(T0d, T0, atol=1e-15)
+    seeds = 10 + np.arange(8)
+    res = servo_batch(
+        Xd, zh, T0d, **pc.batch_settings(base), noise_px=noise_px, seeds=seeds, keep_series=True
+    )
     for b in range(8):
-        run = simulate(FreeCameraScene(X, zh[b], K, 640, 480), T0, cfg)
-        assert res.outcomes[b] is run.outcome
-        assert res.outcome_iteration[b] == run.outcome_iteration
-        m = run.iterations
-        np.testing.assert_allclose(res.feature_error_px[b, :m], run.feature_error_px, rtol=1e-9)
+        one = run(
+            replace(base, depth=ExplicitDepth(tuple(zh[b])), noise_px=noise_px),
+            RunOptions(seed=int(seeds[b])),
+        )
+        assert res.outcomes[b] is one.outcome
+        assert res.outcome_iteration[b] == one.outcome_iteration
+        m = one.iterations
+        fe = one.trace.feature_error_px
+        np.testing.assert_allclose(res.feature_error_px[b, :m], fe, rtol=1e-8, atol=1e-12)
+    # noise-free, the ±8 % depth errors converge; σ = 0.5 px keeps ‖p − p*‖ above 0.5 px
+    assert all(
+        o is (Outcome.ITERATION_CAP if noise_px else Outcome.CONVERGED) for o in res.outcomes
+    )
+
+
+def test_batch_settings_refuse_what_the_batch_cannot_run():
+    with pytest.raises(ConfigurationError, match="saturation"):
+        pc.batch_settings(scenario(limit=TwistLimit(0.25, 0.6)))
+    with pytest.raises(ConfigurationError, match="hold_to_end"):
+        pc.batch_settings(scenario(hold_convergence=True))
+    with pytest.raises(ConfigurationError, match="constant gain"):
+        from controllers.ibvs import AdaptiveGain
+
+        pc.batch_settings(scenario(gain=AdaptiveGain(lambda_0=2.0, lambda_inf=1.0, slope=1.0)))
 
 
 def test_batch_lie_helpers_match_lie():
@@ -93,13 +149,18 @@ def test_batch_lie_helpers_match_lie():
 
 
 def test_bad_inputs():
+    with pytest.raises(InvalidInputError, match="in front"):
+        scenario(points=X * np.r_[1, 1, -1])
+    with pytest.raises(ShapeMismatchError):
+        scenario(points=X[:, :2])
+    with pytest.raises(ConfigurationError, match="control_period"):
+        scenario(control_period=0.0)
+    with pytest.raises(InvalidInputError, match="noise"):
+        scenario(noise_px=-1.0)
+    settings = pc.batch_settings(scenario())
+    with pytest.raises(InvalidInputError):
+        servo_batch(X, Z, T0, **{**settings, "dt": 0.0})
+    with pytest.raises(InvalidInputError, match="seeds"):
+        servo_batch(X, Z, T0, **settings, noise_px=1.0)
     with pytest.raises(NonPositiveDepthError):
-        FreeCameraScene(X * np.r_[1, 1, -1], Z, K, 640, 480)
-    with pytest.raises(ShapeMismatchError):
-        FreeCameraScene(X[:, :2], Z, K, 640, 480)
-    with pytest.raises(InvalidInputError):
-        FreeCameraConfig(dt=0.0)
-    with pytest.raises(InvalidInputError):
-        FreeCameraConfig(noise_px=-1.0)
-    with pytest.raises(ShapeMismatchError):
-        simulate(FreeCameraScene(X, Z, K, 640, 480), np.eye(3), FreeCameraConfig())
+        servo_batch(X * np.r_[1, 1, -1], Z, T0, **settings)

@@ -6,7 +6,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from controllers.errors import ShapeMismatchError
-from controllers.margin import _vertex_signs, paper_box_bound, point_terms, robustness_margin
+from controllers.margin import paper_box_bound, point_terms, robustness_margin, vertex_signs
 from controllers.paper import load_paper_layout
 from controllers.stability import closed_loop_eigenvalues, q11_matrix, routh_hurwitz_stable
 
@@ -88,7 +88,7 @@ def test_nothing_inside_the_certified_box_is_unstable(lay):
     n = len(z_hat)
     m = robustness_margin(s, z_hat, search_directions=8, refine=5)
     rho = m.lower * (1 - 1e-9)
-    half = _vertex_signs(n)
+    half = vertex_signs(n)
     signs = np.vstack([half, -half])  # every vertex of the box
     inner = rng.uniform(-1.0, 1.0, size=(64, n))  # interior points
     gammas = 1.0 + rho * np.vstack([signs, inner])

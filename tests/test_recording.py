@@ -14,10 +14,11 @@ import pytest
 
 from controllers.errors import ConfigurationError
 from controllers.outcome import Outcome
-from scenarios.core.runner import RunOptions, build_rig, run
+from scenarios.core.plan import build_rig
+from scenarios.core.runner import RunOptions, run
 from scenarios.core.scenario_file import load_case
 from scenarios.recording import (
-    RunEnd,
+    Ending,
     add_rerun_args,
     entity_paths,
     load_collada,
@@ -159,7 +160,7 @@ def test_events_at_their_steps():
     k = np.arange(300)
     e = np.where(k < 100, 30 * 0.95**k, 30 * 0.95**100 * 1.05 ** (k - 100))
     t = np.where(k < 100, 1e-3 * 0.95**k, 1e-3 * 0.95**100 * 1.05 ** (k - 100))
-    ev = run_events(e, t, RunEnd(Outcome.DIVERGED, 290, "grew"))
+    ev = run_events(e, t, Ending(Outcome.DIVERGED, 290, "grew"))
     assert [x.step for x in ev] == [
         100,
         100 + int(np.ceil(np.log(10 / 0.95**100) / np.log(1.05))),
@@ -167,7 +168,7 @@ def test_events_at_their_steps():
     ]
     assert ev[0].text.startswith("closest approach") and ev[1].text.startswith("left the goal")
     assert ev[2].level == "ERROR" and "diverged" in ev[2].text
-    ok = run_events(30 * 0.9**k, 1e-3 * 0.9**k, RunEnd(Outcome.CONVERGED, 250, "done"))
+    ok = run_events(30 * 0.9**k, 1e-3 * 0.9**k, Ending(Outcome.CONVERGED, 250, "done"))
     assert [x.level for x in ok] == ["INFO", "INFO"]  # no departure for a converging run
 
 
@@ -175,24 +176,20 @@ def test_free_camera_recording_uses_the_same_layout_steps_and_units(tmp_path):
     """A paper free-camera run through the one recorder: timeline step, a recording name,
     mm (the start is −1 mm per axis), the log10 error, the prediction at step 0 and the
     outcome revealed only at its step."""
-    from controllers.paper import load_paper_layout
     from scenarios.paper import common as pc
-    from scenarios.paper.free_camera import simulate
-
-    layout = load_paper_layout()
-    sc = pc.scene(layout, "stable")
-    run_ = simulate(sc, pc.initial_camera_pose(), pc.config(0.0, 0, 400))
-    path = pc.log_run_rrd(run_, tmp_path / "stable_clean.rrd", "stable_clean", sc)
-    # --save (rr.script_add_args) tees the same recording into a second file
     from scenarios.recording import RerunSinks, record_result
 
+    scn = pc.free_paper("stable", name="stable_clean", steps=400)
+    res = run(scn, RunOptions(quiet=True))
+    path = pc.record_run(res, scn, tmp_path / "stable_clean.rrd")
+    # --save (rr.script_add_args) tees the same recording into a second file
     copy = tmp_path / "copy.rrd"
     record_result(
-        run_.result,
+        res.result,
         tmp_path / "b.rrd",
         "b",
-        (sc.width, sc.height),
-        sc.points,
+        (scn.camera.width, scn.camera.height),
+        scn.target.points_in(scn.T_world_target),
         sinks=RerunSinks(save=copy),
     )
     assert entity_paths(copy) == entity_paths(tmp_path / "b.rrd")
@@ -203,20 +200,21 @@ def test_free_camera_recording_uses_the_same_layout_steps_and_units(tmp_path):
         "/events",
         "/world/desired_camera/frustum",
         "/world/camera/image/desired",
+        "/world/camera_path",
     ):
         assert ent in paths
-    assert not any(p.startswith("/world/robot") for p in paths)
+    assert not any(p.startswith(("/world/robot", "/plots/estimation")) for p in paths)
     tr = read_component(path, "/plots/pose_error/translation", "Scalars:scalars")
     assert tr[0][0] == 0 and np.allclose(tr[0][1], [-1.0, -1.0, -1.0], atol=1e-6)
     names = [v for _, v in read_component(path, "/__properties", "RecordingInfo:name")]
     assert ["stable_clean"] in names or "stable_clean" in names
     summary = dict(read_component(path, "/summary", "TextDocument:text"))
     assert "Observation" not in summary[0][0] and "Prediction" in summary[0][0]
-    end = run_.outcome_iteration
-    assert run_.outcome is Outcome.CONVERGED and "converged" in summary[end][0]
+    end = res.outcome_iteration
+    assert res.outcome is Outcome.CONVERGED and "converged" in summary[end][0]
     events = read_component(path, "/events", "TextLog:text")
     assert events[0][0] == 0 and "STABLE" in events[0][1][0]
-    assert (end, [f"outcome: converged at step {end}: {run_.result.reason}"]) in events
+    assert (end, [f"outcome: converged at step {end}: {res.result.reason}"]) in events
 
 
 def test_rerun_script_options(tmp_path):

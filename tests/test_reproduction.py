@@ -1,7 +1,9 @@
 """Regression tests of the paper reproduction (section IV-C), in seconds.
 
 Numbers asserted here are what this project observes with assets/paper_layout.json and the
-settings of scenarios/paper_common.py (λ = 5 s⁻¹, Δt = 0.04 s).
+settings of scenarios/cases/free_paper_stable.toml / free_paper_unstable.toml (λ = 5 s⁻¹,
+Δt = 0.04 s), run through the one runner; the Monte-Carlo through controllers.batch.servo_batch
+with the same scenarios' settings. They are the numbers of docs/reproduction.md's claims table.
 """
 
 from __future__ import annotations
@@ -9,16 +11,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.batch import servo_batch
 from controllers.outcome import Outcome
 from controllers.paper import load_paper_layout
 from controllers.stability import predict
+from scenarios.core.runner import RunOptions, run
 from scenarios.paper import common as pc
-from scenarios.paper.free_camera import simulate, simulate_batch
 
 
 @pytest.fixture(scope="module")
 def layout():
     return load_paper_layout()
+
+
+@pytest.fixture(scope="module")
+def unstable_clean():
+    return run(pc.free_paper("unstable"), RunOptions())
 
 
 def test_layout_meets_the_search_constraints(layout):
@@ -34,42 +42,45 @@ def test_layout_meets_the_search_constraints(layout):
 
 def test_stable_case_converges_and_agrees(layout):
     v = predict(layout.s_star, layout.stable.z, layout.stable.z_hat)
-    run = simulate(pc.scene(layout, "stable"), pc.initial_camera_pose(), pc.config())
-    assert v.stable
-    assert run.outcome is Outcome.CONVERGED
-    assert run.feature_error_px[-1] < 0.5
-    assert np.linalg.norm(run.translation[-1]) < 1e-4
+    res = run(pc.free_paper("stable"), RunOptions())
+    assert v.stable and res.prediction.stable and res.result.prediction_agrees
+    assert res.outcome is Outcome.CONVERGED and res.outcome_iteration == 33  # the README's
+    assert res.trace.feature_error_px[-1] == pytest.approx(0.0186, abs=5e-5)
+    assert np.linalg.norm(res.trace.translation_error[-1]) < 1e-4
 
 
-def test_unstable_case_diverges_and_agrees(layout):
+def test_unstable_case_diverges_and_agrees(layout, unstable_clean):
     v = predict(layout.s_star, layout.unstable.z, layout.unstable.z_hat)
-    run = simulate(pc.scene(layout, "unstable"), pc.initial_camera_pose(), pc.config())
-    assert not v.stable
+    res = unstable_clean
+    assert not v.stable and not res.prediction.stable and res.result.prediction_agrees
     # observed: first converges towards s* (min ≈ 0.006 px), then unbounded divergence
-    fe = run.feature_error_px
-    assert run.outcome is Outcome.DIVERGED
-    assert fe.min() < 0.05
+    fe = res.trace.feature_error_px
+    assert res.outcome is Outcome.DIVERGED
+    assert res.outcome_iteration == 1355  # the README's
+    assert fe.min() == pytest.approx(0.00637, abs=5e-6) and int(np.argmin(fe)) == 47
     assert fe[-1] > 1000 * fe.min()
-    assert 500 < run.outcome_iteration < pc.MAX_ITERATIONS
     assert np.argmin(fe) < 200  # looks stable at first
+    assert 1e3 * np.linalg.norm(res.trace.translation_error[-1]) == pytest.approx(512, abs=0.5)
 
 
-def test_noise_accelerates_divergence_in_distribution(layout):
+def test_noise_accelerates_divergence_in_distribution(unstable_clean):
     # single seeds vary (some noisy runs outlive the noise-free one); the claim is tested over
-    # 32 seeds: the median divergence iteration is earlier than the noise-free one, and the
-    # stable case with the same noise never diverges.
-    clean = simulate(pc.scene(layout, "unstable"), pc.initial_camera_pose(), pc.config())
+    # 32 seeds: most noisy runs diverge before the noise-free one does, and the stable case
+    # with the same noise never diverges.
+    sigma = pc.fig4_noise_px()
+    assert sigma == 1.0
+    steps = unstable_clean.outcome_iteration + 1
     res = {}
-    for case in ("unstable", "stable"):
-        sc = pc.scene(layout, case)
-        res[case] = simulate_batch(
-            sc.points,
-            np.tile(sc.z_hat_star, (32, 1)),
-            pc.initial_camera_pose(),
-            sc.intrinsics,
-            sc.width,
-            sc.height,
-            pc.config(pc.NOISE_PX, seed=1000, max_iterations=clean.outcome_iteration + 1),
+    for case in pc.CASES:
+        scn = pc.free_paper(case)
+        X, z_hat_star, T0 = pc.batch_problem(scn)
+        res[case] = servo_batch(
+            X,
+            np.tile(z_hat_star, (32, 1)),
+            T0,
+            **pc.batch_settings(scn, steps),
+            noise_px=sigma,
+            seeds=1000 + np.arange(32),
             check_every=100,
         )
     div = np.array([o is Outcome.DIVERGED for o in res["unstable"].outcomes])
@@ -91,3 +102,24 @@ def test_readme_reproduction_block_is_fresh():
         + ("\n".join(stale))
     )
     assert "| claim | paper | this project | holds? | command |" in block
+
+
+def test_readme_free_camera_rows_and_settings_are_fresh():
+    # the rows of Figs. 3–4 and of the intrinsics claim (≈ 10 s: the runs, 2 × 64 noisy
+    # servos in a batch, the 80 K̂ variants), regenerated and required verbatim in the block,
+    # and the settings sentence as read from the case files
+    from scenarios.core import readme_blocks
+    from scenarios.paper import fig3_4_free_camera, intrinsics_claim
+    from scenarios.paper import reproduce as reproduce_paper
+
+    block = readme_blocks.read_block(reproduce_paper.BLOCK)
+    f34 = fig3_4_free_camera.run_all()
+    rows = reproduce_paper.free_camera_rows(f34, intrinsics_claim.run_all())
+    stale = [r for r in rows if r not in block.splitlines()]
+    assert not stale, "README reproduction block is stale:\n" + "\n".join(stale)
+    text = reproduce_paper.settings_text(f34["settings"])
+    assert (
+        text
+        == "Settings: λ = 5 s⁻¹, Δt = 0.04 s, t0 = (−1, −1, −1) mm, θu0 = (0.48°, 0.96°, 1.44°)."
+    )
+    assert text in block

@@ -80,10 +80,20 @@ def _check(fn, *args, **kw):
             v = v.eigenvalues
         if isinstance(v, stability.SufficientCondition):
             v = np.r_[v.mu, v.margin, v.delta_bound]
+        if isinstance(v, stability.BatchVerdict):
+            v = np.r_[np.ravel(v.max_real), np.ravel(0.0 if v.margin is None else v.margin)]
         a = np.asarray(v)
         if a.dtype.kind in "fc":
             assert np.all(np.isfinite(a)), (fn.__name__, a)
     return out
+
+
+def _predict_from_pixels(p, z, zh, K, K_hat):
+    return stability.predict_at(stability.equilibrium_from_pixels(p, z, zh, K, K_hat))
+
+
+def _predict_batch_from_pixels(p, z, zh, K, K_hat):
+    return stability.predict_batch_at(stability.equilibrium_from_pixels(p, z, zh, K, K_hat))
 
 
 def _fit(s, z):
@@ -102,6 +112,7 @@ def test_stability_api_answers_finitely_or_refuses(s, z, zh):
         stability.closed_loop_eigenvalues,
         stability.q11_matrix,
         stability.predict,
+        stability.predict_batch,
         stability.sufficient_condition,
     ):
         _check(fn, s, z, zh)
@@ -116,7 +127,8 @@ def test_intrinsics_paths_answer_finitely_or_refuse(s, z, zh, K, K_hat):
     z, zh = _fit(s, z), _fit(s, zh)
     with np.errstate(over="ignore", invalid="ignore"):
         p = s * 500 + 300 if isinstance(s, np.ndarray) else s
-    _check(stability.predict, p, z, zh, K, K_hat)
+    _check(_predict_from_pixels, p, z, zh, K, K_hat)
+    _check(_predict_batch_from_pixels, p, z, zh, K, K_hat)
     _check(camera.pixels_to_normalized, p, K)
     _check(camera.normalized_to_pixels, s, K)
 

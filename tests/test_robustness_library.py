@@ -92,14 +92,14 @@ def test_planar_map_of_a_good_layout_matches_the_reference():
 )
 def test_bad_intrinsics_are_named(K_bad, kind, match):
     _raises(kind, lambda: camera.pixels_to_normalized(P, K_bad), match)
-    _raises(kind, lambda: stability.predict(P, Z, Z, K_bad), match)
-    _raises(kind, lambda: stability.predict(P, Z, Z, K, K_bad), match)
+    _raises(kind, lambda: stability.equilibrium_from_pixels(P, Z, Z, K_bad), match)
+    _raises(kind, lambda: stability.equilibrium_from_pixels(P, Z, Z, K, K_bad), match)
     _raises(kind, lambda: camera.normalized_to_pixels(S, K_bad), match)
 
 
 def test_nan_in_K_is_not_reported_as_nan_in_s():
     with pytest.raises(NonFiniteError) as err:
-        stability.predict(P, Z, Z, np.full((3, 3), np.nan))
+        stability.equilibrium_from_pixels(P, Z, Z, np.full((3, 3), np.nan))
     assert "s holds" not in str(err.value) and "K" in str(err.value)
 
 
@@ -224,7 +224,7 @@ def test_routh_hurwitz_verdict_does_not_depend_on_the_magnitude(scale):
 
 # --- 6: a bad MUJOCO_GL is told as such, at render time ---------------------------------------
 def test_gl_typo_is_named_as_a_typo():
-    from sim._mujoco import gl_typo
+    from sim.gl import gl_typo
 
     assert gl_typo("egl") is None and gl_typo(None) is None and gl_typo("disable") is None
     msg = gl_typo("elg")

@@ -226,30 +226,34 @@ def test_bad_options_exit_2_with_one_line_and_touch_nothing(tmp_path, capsys, ex
 @pytest.mark.parametrize(
     "script, argv",
     [
-        ("gain_study", ["--gains", "-1"]),
-        ("fig1_planar_maps", ["--step", "0"]),
-        ("fig1_layout_search", ["--samples", "0"]),
-        ("fig3_4_free_camera", ["--mc", "0"]),
-        ("intrinsics_claim", ["--eps", "-1"]),
-        ("bench_loop", ["--steps", "0"]),
-        ("bench_sim", ["--frames", "0"]),
-        ("bench_analysis", ["--loop-stride", "0"]),
-        ("bench_kinematics", ["--n", "0"]),
-        ("bench_peer", ["--steps", "0"]),
-        ("show_scene", ["--out", "{file}"]),
-        ("run_all", ["--out", "{file}"]),
-        ("fig2_sufficient_regions", ["--seed", "-1"]),
-        ("run_all", ["--readme", "--steps", "3"]),
+        ("experiment.py", ["gain", "--gains", "-1"]),
+        ("paper_figure.py", ["fig1", "--step", "0"]),
+        ("paper_figure.py", ["layout_search", "--samples", "0"]),
+        ("paper_figure.py", ["fig3_4", "--mc", "0"]),
+        ("paper_figure.py", ["intrinsics", "--eps", "-1"]),
+        ("bench.py", ["loop", "--steps", "0"]),
+        ("bench.py", ["sim", "--frames", "0"]),
+        ("bench.py", ["analysis", "--loop-stride", "0"]),
+        ("bench.py", ["kinematics", "--n", "0"]),
+        ("bench.py", ["peer", "--steps", "0"]),
+        ("bench.py", ["nosuch"]),
+        ("show_scene.py", ["--out", "{file}"]),
+        ("run_all.py", ["--out", "{file}"]),
+        ("paper_figure.py", ["fig2", "--seed", "-1"]),
+        ("run_all.py", ["--readme", "--steps", "3"]),
     ],
 )
-def test_helper_scripts_reject_bad_values_in_one_line(tmp_path, capsys, script, argv):
-    import importlib
+def test_helper_scripts_reject_bad_values_in_one_line(tmp_path, capsys, monkeypatch, script, argv):
+    """The entry scripts themselves (scenarios/<script>, run as __main__, through their NAME
+    dispatch): a bad value is one line on stderr and exit status 2."""
+    import runpy
 
     a_file = tmp_path / "afile"
     a_file.write_text("x")
-    mod = importlib.import_module(f"scenarios.{script}")
+    path = ROOT / "scenarios" / script
+    monkeypatch.setattr(sys, "argv", [str(path), *(a.format(file=a_file) for a in argv)])
     with pytest.raises(SystemExit) as stop:
-        mod.main([a.format(file=a_file) for a in argv])
+        runpy.run_path(str(path), run_name="__main__")
     err = capsys.readouterr().err
     assert stop.value.code == 2 and len(err.strip().splitlines()) == 1, err
 

@@ -7,7 +7,6 @@ were then removed: the files are the one source.)"""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import re
@@ -24,7 +23,13 @@ from controllers.lie import invert
 from controllers.outcome import Outcome
 from controllers.stability import q11_matrix
 from scenarios.core.readme_blocks import README
-from scenarios.core.scenario_file import CASES_DIR, case_path, load_case, load_scenario
+from scenarios.core.scenario_file import (
+    CASES_DIR,
+    case_path,
+    load_case,
+    load_scenario,
+    show_toml_value,
+)
 from scenarios.paper import common as paper_common
 
 REPO = Path(__file__).resolve().parent.parent
@@ -68,25 +73,57 @@ def test_every_file_loads_and_is_named_after_its_stem():
 
 @pytest.mark.parametrize("case", ["stable", "unstable"])
 def test_free_camera_twins_have_the_reproduction_settings_and_outcomes(case, tmp_path):
+    """The free-camera twins hold the paper's settings (λ = 5 s⁻¹, Δt = 0.04 s, no saturation,
+    the §IV-C start, 3000 steps, a camera 0.5 m off has diverged) on the robot twin's target
+    and depths, and end as they say."""
     from scenarios.core.runner import RunOptions, run
 
     scn = load_case(f"free_paper_{case}")
     robot = load_case(f"paper_{case}")
-    assert (scn.world, scn.features, scn.steps) == (
-        "free_camera",
-        "ideal",
-        paper_common.MAX_ITERATIONS,
-    )
-    assert scn.control_period == paper_common.DT and scn.gain == ConstantGain(paper_common.LAM)
+    assert (scn.world, scn.features, scn.steps) == ("free_camera", "ideal", 3000)
+    assert scn.control_period == 0.04 and scn.gain == ConstantGain(5.0)
     assert scn.limit == TwistLimit(math.inf, math.inf)
-    want = dataclasses.replace(paper_common.criteria(), max_iterations=scn.criteria.max_iterations)
-    assert scn.criteria == want
-    assert np.allclose(scn.initial_translation, paper_common.T_INIT)
-    assert np.allclose(scn.initial_rotation, np.radians(paper_common.R_INIT_DEG))
+    assert scn.criteria.max_translation == 0.5 and not scn.hold_convergence
+    assert np.allclose(scn.initial_translation, [-1e-3] * 3)
+    assert np.allclose(np.degrees(scn.initial_rotation), [0.48, 0.96, 1.44])
     assert_same_target(scn.target, robot.target)
     assert scn.depth == robot.depth
     res = run(scn, RunOptions(out=tmp_path, record=False, quiet=True))
     assert res.outcome is scn.expected
+
+
+def test_paper_settings_are_read_from_the_case_files(tmp_path, monkeypatch):
+    """scenarios.paper.common types none of the paper's settings: change them in (a copy of)
+    the case files and the reproduction's scenario, settings and batch settings change."""
+    import scenarios.core.scenario_file as scenario_file
+
+    for name in ("free_paper_stable", "free_paper_unstable", "paper_unstable_noise"):
+        (tmp_path / f"{name}.toml").write_text(case_path(name).read_text())
+    path = tmp_path / "free_paper_stable.toml"
+    text = path.read_text()
+    for old, new in (
+        ("gain = 5.0", "gain = 7.0"),
+        ("control_period_s = 0.04", "control_period_s = 0.03"),
+        ("steps = 3000", "steps = 1234"),
+        ("translation_mm = [-1.0, -1.0, -1.0]", "translation_mm = [2.0, -1.0, -1.0]"),
+        ("max_translation_m = 0.5", "max_translation_m = 0.4"),
+    ):
+        assert old in text
+        text = text.replace(old, new)
+    path.write_text(text)
+    noise = tmp_path / "paper_unstable_noise.toml"
+    noise.write_text(noise.read_text().replace("noise_px = 1.0", "noise_px = 2.5"))
+    monkeypatch.setattr(scenario_file, "CASES_DIR", tmp_path)
+    scn = paper_common.free_paper("stable")
+    s = paper_common.settings(scn)
+    assert (s["lambda"], s["dt"], s["criteria"]["max_iterations"]) == (7.0, 0.03, 1234)
+    assert np.allclose(s["t0_m"], [2e-3, -1e-3, -1e-3])
+    assert s["criteria"]["max_translation"] == 0.4
+    b = paper_common.batch_settings(scn)
+    assert (b["lam"], b["dt"], b["criteria"].max_iterations) == (7.0, 0.03, 1234)
+    assert np.allclose(paper_common.batch_problem(scn)[2][:3, 3], [2e-3, -1e-3, -1e-3])
+    assert paper_common.fig4_noise_px() == 2.5
+    assert paper_common.settings(paper_common.free_paper("unstable"))["lambda"] == 5.0
 
 
 @pytest.mark.parametrize("name, stable", [("planar_green", True), ("planar_red", False)])
@@ -150,6 +187,13 @@ BAD = {
         "criteria.rotation_tol_deg = 0",
     ),
 }
+
+
+def test_values_in_the_messages_are_written_as_the_file_would():
+    assert show_toml_value('say "hi"\\') == '"say \\"hi\\"\\\\"'
+    assert [show_toml_value(v) for v in (math.inf, -math.inf, math.nan)] == ["inf", "-inf", "nan"]
+    assert [show_toml_value(v) for v in (True, 3, 0.5, "é")] == ["true", "3", "0.5", '"é"']
+    assert show_toml_value({"a": [1, 2.0], "b": {"c": False}}) == "{a = [1, 2.0], b = {c = false}}"
 
 
 def write_bad(tmp_path, key) -> Path:

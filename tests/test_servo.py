@@ -328,8 +328,8 @@ def test_servo_reuses_a_setup_deterministically():
         np.eye(4),
         start(deg=(0, 0, 20)),
     )
-    a = servo(r, IdealSensor(), ConstantDepth(1.0), setup)
-    b = servo(r, IdealSensor(), ConstantDepth(1.0), setup)
+    a = servo(r, IdealSensor(), setup)
+    b = servo(r, IdealSensor(), setup)
     np.testing.assert_array_equal(a.trace.translation_error, b.trace.translation_error)
 
 

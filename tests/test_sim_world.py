@@ -13,7 +13,7 @@ from controllers.camera import Intrinsics
 from controllers.errors import ConfigurationError, InvalidInputError, RenderingUnavailableError
 from controllers.lie import invert
 from sim import world as world_mod
-from sim._mujoco import mujoco  # never `import mujoco` before sim (MUJOCO_GL)
+from sim.gl import mujoco  # never `import mujoco` before sim (MUJOCO_GL)
 from sim.ik import camera_pose, solve_camera_ik
 from sim.robot_description import ARM_JOINT_NAMES
 from sim.scene import (

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from controllers import stability
 from controllers.camera import Intrinsics, normalized_to_pixels
 from controllers.errors import (
     DegenerateLayoutError,
@@ -16,8 +17,15 @@ from controllers.errors import (
 from controllers.interaction import interaction_matrix
 from controllers.stability import (
     closed_loop_eigenvalues,
+    closed_loop_eigenvalues_at,
     closed_loop_matrix,
+    closed_loop_matrix_at,
+    equilibrium,
+    equilibrium_from_pixels,
     predict,
+    predict_at,
+    predict_batch,
+    predict_batch_at,
     q11_matrix,
     routh_hurwitz_stable,
     sufficient_condition,
@@ -151,16 +159,21 @@ def test_intrinsics_known_equals_normalized_and_wrong_K_changes_Q():
     z_hat = np.full(6, 0.9)
     K = Intrinsics.from_fovy(50.0, 640, 480).K
     p = normalized_to_pixels(s, K)
+    known = equilibrium_from_pixels(p, z, z_hat, K, K)
+    assert known.intrinsics_known
     np.testing.assert_allclose(
-        closed_loop_matrix(p, z, z_hat, K, K), closed_loop_matrix(s, z, z_hat), atol=1e-10
+        closed_loop_matrix_at(known), closed_loop_matrix(s, z, z_hat), atol=1e-10
     )
     K_hat = np.diag([1.1, 1.1, 1.0]) @ K
-    Q_wrong = closed_loop_matrix(p, z, z_hat, K, K_hat)
+    wrong = equilibrium_from_pixels(p, z, z_hat, K, K_hat)
+    Q_wrong = closed_loop_matrix_at(wrong)
     assert np.abs(Q_wrong[:3, 3:]).max() > 1e-3  # no longer block triangular
     # exact depths but wrong K: Q ≠ −I
-    assert np.abs(closed_loop_matrix(p, z, z, K, K_hat) + np.eye(6)).max() > 1e-3
-    v = predict(p, z, z_hat, K, K_hat)
+    Q_exact = closed_loop_matrix_at(equilibrium_from_pixels(p, z, z, K, K_hat))
+    assert np.abs(Q_exact + np.eye(6)).max() > 1e-3
+    v = predict_at(wrong)
     assert v.sufficient is None and v.routh_hurwitz is None and not v.intrinsics_known
+    np.testing.assert_array_equal(v.eigenvalues, closed_loop_eigenvalues_at(wrong))
 
 
 def test_verdict_combines_everything():
@@ -186,7 +199,68 @@ def test_bad_input():
         predict(s, [1, 1, 1, 1], [1, 1, 1])
     with pytest.raises(DegenerateLayoutError):
         predict(np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2]]), [1, 1, 1], [1, 1, 1])
-    with pytest.raises(InvalidInputError):
-        closed_loop_eigenvalues(s, [1, 1, 1], [1, 1, 1], K_hat=np.eye(3))
+    with pytest.raises(ShapeMismatchError):
+        equilibrium_from_pixels(s * 500 + 300, [1, 1, 1], [1, 1, 1], np.eye(3), np.eye(2))
+    with pytest.raises(ShapeMismatchError):
+        predict_at(equilibrium(np.stack([s, s]), [1, 1, 1], [1, 1, 1]))
     with pytest.raises(InvalidInputError):
         sufficient_condition(s, [1, 1, 1], [1, 1, 1], j=5)
+
+
+@pytest.mark.parametrize("known", [True, False])
+def test_predict_batch_equals_predict_run_by_run(known):
+    rng = np.random.default_rng(11)
+    verdicts = set()
+    for n in (4, 6, 8):  # one batch of 40 random layouts and depth errors per size
+        K = Intrinsics.from_fovy(rng.uniform(40.0, 70.0), 640, 480)
+        K_hat = K if known else K.scaled(fx=1.05, fy=0.97)
+        p = normalized_to_pixels(rng.uniform(-0.3, 0.3, (40, n, 2)), K.K)
+        z = rng.uniform(0.5, 2.0, (40, n))
+        zh = z * np.exp(rng.uniform(-0.8, 0.8, (40, n)))
+        batch = predict_batch_at(equilibrium_from_pixels(p, z, zh, K.K, K_hat.K))
+        assert batch.max_real.shape == (40,)
+        for b in range(40):
+            v = predict_at(equilibrium_from_pixels(p[b], z[b], zh[b], K.K, K_hat.K))
+            assert batch.max_real[b] == pytest.approx(v.max_real, abs=1e-9)
+            assert bool(batch.stable[b]) == v.stable
+            verdicts.add(v.stable)
+            if not known:
+                assert batch.routh_hurwitz is None and batch.margin is None
+                continue
+            assert bool(batch.routh_hurwitz[b]) == v.routh_hurwitz
+            assert batch.margin[b] == pytest.approx(v.sufficient.margin, rel=1e-12, abs=1e-15)
+    assert verdicts == {True, False}  # both verdicts are exercised
+
+
+def test_predict_batch_of_normalized_points_equals_predict():
+    rng = np.random.default_rng(5)
+    s = rng.uniform(-0.3, 0.3, (30, 6, 2))
+    z = rng.uniform(0.5, 2.0, (30, 6))
+    zh = z * (1.0 + rng.uniform(-0.6, 0.6, (30, 6)))
+    batch = predict_batch(s, z, zh)
+    for b in range(30):
+        v = predict(s[b], z[b], zh[b])
+        assert batch.max_real[b] == pytest.approx(v.max_real, abs=1e-9)
+        assert bool(batch.stable[b]) == v.stable and bool(batch.routh_hurwitz[b]) == v.routh_hurwitz
+        assert batch.margin[b] == pytest.approx(v.sufficient.margin, rel=1e-12, abs=1e-15)
+    with pytest.raises(NonPositiveDepthError):  # the batched function validates too
+        predict_batch(s, z, -zh)
+
+
+def test_predict_validates_its_inputs_once(monkeypatch):
+    calls = []
+    real = stability.as_depths
+
+    def counting(z, n, name="z"):
+        calls.append(name)
+        return real(z, n, name)
+
+    monkeypatch.setattr(stability, "as_depths", counting)
+    s = np.array([[-0.2, -0.15], [0.2, -0.15], [0.0, 0.2], [0.05, 0.0]])
+    predict(s, [1.0, 1.1, 0.9, 1.05], np.ones(4))
+    assert calls == ["z", "z_hat"]
+    calls.clear()
+    K = Intrinsics.from_fovy(50.0, 640, 480).K
+    predict_at(equilibrium_from_pixels(normalized_to_pixels(s, K), [1.0, 1.1, 0.9, 1.05],
+                                       np.ones(4), K))  # fmt: skip
+    assert calls == ["z", "z_hat"]

@@ -1,5 +1,6 @@
-"""Studies (scenarios/study*.py): spec validation, seeds, rows = single runs, prediction =
-controllers.stability.predict, resume without duplicates, interruption, the report's numbers."""
+"""Studies (scenarios/study/): spec validation, seeds, rows = single runs (outcome and the
+prediction of controllers.stability), resume without duplicates, interruption, the report's
+numbers."""
 
 from __future__ import annotations
 
@@ -18,21 +19,15 @@ from controllers.depth import PerturbedDepth
 from controllers.errors import ConfigurationError
 from controllers.ibvs import ConstantGain, InteractionChoice
 from controllers.lie import so3_log
-from controllers.stability import predict
 from scenarios.core.runner import RunOptions, run
 from scenarios.core.scenario_file import case_path
-from scenarios.study.execute import (
-    TIMING_COLUMNS,
-    base_points,
-    execute,
-    local_prediction,
-    part_path,
-    problem,
-    read_dataset,
-    run_chunk,
-)
-from scenarios.study.report import confusion, load, report, wilson
-from scenarios.study.spec import load_study
+from scenarios.study.chunk import run_chunk
+from scenarios.study.dataset import TIMING_COLUMNS, part_path, read_dataset
+from scenarios.study.execute import execute
+from scenarios.study.problem import base_points, problem
+from scenarios.study.report import report
+from scenarios.study.spec_file import load_study
+from scenarios.study.stats import confusion, load, wilson
 
 ROOT = Path(__file__).resolve().parent.parent
 FREE_BASE = case_path("free_paper_stable")
@@ -156,35 +151,6 @@ def test_free_camera_rows_equal_single_runs_of_the_engine(tmp_path):
         assert row["pred_margin"] == pytest.approx(pr.sufficient.margin, rel=1e-9, abs=1e-12)
         checked.add((r["interaction"], float(r["depth_error"]), single.outcome.value))
     assert len({c[0] for c in checked}) == 3 and len({c[2] for c in checked}) >= 2
-
-
-def test_batched_prediction_equals_predict_with_and_without_intrinsics_error():
-    rng = np.random.default_rng(3)
-    from scenarios.core.scenario_file import load_scenario
-
-    scn = load_scenario(FREE_BASE)
-    K = scn.camera.intrinsics
-    X = np.stack([base_points_of(scn)] * 5)
-    p = X[..., :2] / X[..., 2:] * [K.fx, K.fy] + [K.cx, K.cy]
-    z = X[..., 2]
-    zh = z * rng.uniform(0.5, 1.5, z.shape)
-    for Kh in (K, K.scaled(fx=1.1, fy=1.1)):
-        mr, rh, margin = local_prediction(p, z, zh, K.K, Kh.K)
-        for b in range(5):
-            v = predict(p[b], z[b], zh[b], K.K, Kh.K)
-            assert mr[b] == pytest.approx(v.max_real, abs=1e-12)
-            if v.sufficient is None:
-                assert rh is None and margin is None
-            else:
-                assert rh[b] == v.routh_hurwitz
-                assert margin[b] == pytest.approx(v.sufficient.margin, rel=1e-12)
-    assert {predict(p[b], z[b], zh[b], K.K).stable for b in range(5)} == {True, False}
-
-
-def base_points_of(scn):
-    from controllers.lie import invert
-
-    return scn.target.points_in(invert(scn.T_world_cam_star) @ scn.T_world_target)
 
 
 def test_depth_models_planar_scale_and_random_layouts(tmp_path):

@@ -16,8 +16,9 @@ from pathlib import Path
 import pytest
 
 from scenarios.core.scenario_file import case_path
-from scenarios.study.execute import TIMING_COLUMNS, execute, read_dataset
-from scenarios.study.spec import load_study
+from scenarios.study.dataset import TIMING_COLUMNS, read_dataset
+from scenarios.study.execute import execute
+from scenarios.study.spec_file import load_study
 
 ROOT = Path(__file__).resolve().parent.parent
 STUDY = f"""

@@ -4,8 +4,11 @@
    the per-cell eigenvalue loop planar_stability_map_loop (best of 2) on every
    ``--loop-stride``-th row and column of the same grid, extrapolated per cell to the full
    grid (said so in the output); the ratio is printed.
-2. Free-camera cost per iteration (6 points, the paper's stable case, noise-free and σ = 1 px).
-3. Batch throughput of simulate_batch (run-iterations per second).
+2. Free-camera cost per iteration (6 points, the paper's stable case
+   scenarios/cases/free_paper_stable.toml through the one runner, noise-free and σ = 1 px):
+   the servo loop's own time per step (the runner's timings), best of 3.
+3. Batch throughput of controllers.batch.servo_batch on the same scenario with ±5 % per-point
+   depth errors (run-iterations per second).
 
     uv run scenarios/bench.py analysis
 """
@@ -17,13 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.batch import servo_batch
 from controllers.maps import planar_stability_map, planar_stability_map_loop
-from controllers.paper import load_paper_layout
 from scenarios.core.cli import OneLineParser, out_dir, positive_int
 from scenarios.core.jsonio import write_json
+from scenarios.core.runner import RunOptions, run
 from scenarios.paper import common as pc
 from scenarios.paper import fig1_planar_maps as f1
-from scenarios.paper.free_camera import simulate, simulate_batch
 
 
 def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
@@ -33,7 +36,7 @@ def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
     t_vec = np.inf
     for _ in range(repeats):  # best of ``repeats``: robust to other load on the machine
         t = time.perf_counter()
-        planar_stability_map(P, f1.K500, f1.N_TRUE, f1.D_TRUE, th, ph)
+        planar_stability_map(P, pc.K500, f1.N_TRUE, f1.D_TRUE, th, ph)
         t_vec = min(t_vec, time.perf_counter() - t)
     # the reference loop (one eigen-decomposition of Q per cell) on every loop_stride-th
     # row and column of the same grid, best of 2, extrapolated per cell to the full grid
@@ -41,32 +44,27 @@ def run_all(loop_stride: int = 9, repeats: int = 5, seed: int = 0) -> dict:
     t_loop_sample = np.inf
     for _ in range(2):
         t = time.perf_counter()
-        planar_stability_map_loop(P, f1.K500, f1.N_TRUE, f1.D_TRUE, ths, phs)
+        planar_stability_map_loop(P, pc.K500, f1.N_TRUE, f1.D_TRUE, ths, phs)
         t_loop_sample = min(t_loop_sample, time.perf_counter() - t)
     loop_cells = ths.size * phs.size
     t_loop = t_loop_sample / loop_cells * th.size * ph.size
-    layout = load_paper_layout()
-    sc = pc.scene(layout, "stable")
-    T0 = pc.initial_camera_pose()
     per_it = {}
-    for noise in (0.0, 1.0):
-        cfg = pc.config(noise, seed=1, max_iterations=2000)
+    for noise in (0.0, pc.fig4_noise_px()):
+        scn = pc.free_paper("stable", noise_px=noise, steps=2000)
         best = np.inf
         for _ in range(3):
-            t = time.perf_counter()
-            run = simulate(sc, T0, cfg)
-            best = min(best, (time.perf_counter() - t) / run.iterations)
-        per_it["noise" if noise else "clean"] = {"us": 1e6 * best, "iterations": run.iterations}
+            res = run(scn, RunOptions(seed=1))
+            best = min(best, 1e-3 * res.result.timings["loop_ms_per_step"])
+        per_it["noise" if noise else "clean"] = {"us": 1e6 * best, "iterations": res.iterations}
     B, N = 256, 500
+    scn = pc.free_paper("stable", steps=N)
+    X, z_hat_star, T0 = pc.batch_problem(scn)
     t = time.perf_counter()
-    res = simulate_batch(
-        sc.points,
-        np.tile(sc.z_hat_star, (B, 1)) * (1 + rng.uniform(-0.05, 0.05, (B, 6))),
+    res = servo_batch(
+        X,
+        np.tile(z_hat_star, (B, 1)) * (1 + rng.uniform(-0.05, 0.05, (B, len(X)))),
         T0,
-        sc.intrinsics,
-        sc.width,
-        sc.height,
-        pc.config(0.0, max_iterations=N),
+        **pc.batch_settings(scn),
         check_every=10,  # decided runs leave the working set: measure the useful work
     )
     t_b = time.perf_counter() - t

@@ -2,9 +2,9 @@
 
 The paper's unstable case with per-run depth errors (uniform ±5 % per point), runs that last
 the whole horizon (no early decision): run-iterations per second on one core for DESIRED,
-CURRENT and MEAN L̂, beside the single servo loop (controllers.servo with the FreeCamera rig)
-on the same scenario, in one run. Goals (issue 8): ≥ 10⁶ run-iterations/s with DESIRED,
-≥ 3 × 10⁵ with CURRENT / MEAN.
+CURRENT and MEAN L̂, beside the single servo loop (the one runner on the same scenario,
+scenarios/cases/free_paper_unstable.toml: the loop's own time per step), in one run. Goals
+(issue 8): ≥ 10⁶ run-iterations/s with DESIRED, ≥ 3 × 10⁵ with CURRENT / MEAN.
 
     uv run scenarios/bench.py batch [--runs B] [--steps N] [--readme]
 """
@@ -13,16 +13,17 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 
+from controllers.batch import servo_batch
 from controllers.ibvs import InteractionChoice
 from controllers.outcome import OutcomeCriteria
-from controllers.paper import load_paper_layout
 from scenarios.core.progress import progress
 from scenarios.core.readme_blocks import write_block
+from scenarios.core.runner import RunOptions, run
 from scenarios.paper import common as pc
-from scenarios.paper.free_camera import FreeCameraConfig, simulate, simulate_batch
 
 GOALS = {"desired": 1e6, "current": 3e5, "mean": 3e5}
 
@@ -41,21 +42,20 @@ def criteria(steps: int) -> OutcomeCriteria:
 
 
 def measure(B: int, steps: int, rounds: int = 3) -> dict:
-    layout = load_paper_layout()
-    sc = pc.scene(layout, "unstable")
-    T0 = pc.initial_camera_pose()
+    base = pc.free_paper("unstable", criteria=criteria(steps), steps=steps)
+    X, z_hat_star, T0 = pc.batch_problem(base)
     rng = np.random.default_rng(0)
-    zh = sc.z_hat_star * (1 + rng.uniform(-0.05, 0.05, (B, len(sc.z_hat_star))))
+    zh = z_hat_star * (1 + rng.uniform(-0.05, 0.05, (B, len(z_hat_star))))
     rows = {}
     for choice in progress(list(InteractionChoice), desc="bench_batch", unit="law"):
-        cfg = FreeCameraConfig(lam=pc.LAM, dt=pc.DT, criteria=criteria(steps), choice=choice)
+        scn = replace(base, choice=choice)
         batch, single = [], []
         for _ in range(rounds):  # interleaved: load drifts hit both alike
             t = time.perf_counter()
-            res = simulate_batch(sc.points, zh, T0, sc.intrinsics, sc.width, sc.height, cfg)
+            res = servo_batch(X, zh, T0, **pc.batch_settings(scn))
             batch.append(res.iterations.sum() / (time.perf_counter() - t))
-            run = simulate(sc, T0, cfg)
-            single.append(1e3 / run.result.timings["loop_ms_per_step"])
+            one = run(scn, RunOptions())
+            single.append(1e3 / one.result.timings["loop_ms_per_step"])
         rows[choice.value] = {
             "batch": float(np.median(batch)),
             "single": float(np.median(single)),

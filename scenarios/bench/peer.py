@@ -8,72 +8,88 @@ isolated environment (it needs full OpenCV): ``scenarios/peers/mvtb.py``.
 Ours runs with the pose update T·exp(v) (our default, exact for a constant twist) and with the
 peer's own first-order update trnorm(T·Δ(v)) (``integrator = "first_order"``): the second shows
 that the two loops compute the same thing, the first how much the integrator alone moves the
-path. Speed: median time per iteration over repeats, in-process for both, and the ratio.
+path. Ours is the one runner (scenarios.core.runner.run) on :func:`our_scenario`, the same
+problem as a :class:`scenarios.core.scenario.Scenario` on the free-flying camera. Speed: median
+time per iteration over repeats (ours: the servo loop's own time per step), in-process for
+both, and the ratio.
 
     uv run scenarios/bench.py peer [--steps N] [--repeats R] [--readme]
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
 
-from controllers.camera import Intrinsics
 from controllers.depth import ExactDepth
-from controllers.ibvs import LawConfig
+from controllers.ibvs import ConstantGain, TwistLimit
 from controllers.lie import offset_pose
-from controllers.outcome import OutcomeCriteria, OutcomeRule
-from controllers.sensors import IdealSensor
-from controllers.servo import run_servo
+from controllers.outcome import OutcomeCriteria
+from scenarios.core import runner
 from scenarios.core.cli import OneLineParser, positive_int
 from scenarios.core.readme_blocks import write_block
-from sim.free_camera import FreeCamera
+from scenarios.core.scenario import Scenario
+from sim.scene import CameraConfig
 
 POINTS = np.array(
     [[0.1, 0.07], [-0.1, 0.07], [-0.1, -0.07], [0.1, -0.07], [0.03, 0.02], [-0.05, 0.045]]
 )
 DEPTH = 0.6
-K = Intrinsics(fx=554.3, fy=554.3, cx=319.5, cy=239.5)
-W, H = 640, 480
+W, H, F = 640, 480, 554.3  # image (px) and focal length fx = fy (px); centre ((W−1)/2, (H−1)/2)
+CAMERA = CameraConfig(width=W, height=H, fovy_deg=math.degrees(2.0 * math.atan(0.5 * H / F)))
 GAIN = 0.1  # per iteration: λ = 0.1 with Δt = 1
+START_TRANSLATION = (0.0, 0.0, -0.05)  # m, in the desired camera frame
+START_ROTATION = (0.0, 0.0, math.radians(30.0))  # θu (rad)
+
+
+def our_scenario(steps: int, integrator: str) -> Scenario:
+    """The peer's problem on our free-flying camera: CURRENT L̂ with the true depths, no
+    saturation, and tolerances no run reaches, so that every one of the ``steps`` + 1
+    iterations is run, like the peer's fixed step count."""
+    crit = OutcomeCriteria(
+        feature_tol_px=1e-300, translation_tol=1e-300, rotation_tol=1e-300, twist_dead=1e-300
+    )
+    return Scenario.from_points(
+        "peer_mvtb",
+        np.c_[POINTS, np.full(len(POINTS), DEPTH)],
+        ExactDepth(),
+        world="free_camera",
+        features="ideal",
+        choice="current",
+        gain=ConstantGain(GAIN),
+        limit=TwistLimit(math.inf, math.inf),
+        initial_translation=START_TRANSLATION,
+        initial_rotation=START_ROTATION,
+        camera=CAMERA,
+        control_period=1.0,
+        steps=steps + 1,
+        criteria=crit,
+        integrator=integrator,
+    )
 
 
 def scenario() -> dict:
+    """The problem as the peer takes it: world frame = the desired camera frame."""
     X = np.c_[POINTS, np.full(len(POINTS), DEPTH)]
-    T0 = offset_pose(np.eye(4), [0.0, 0.0, -0.05], np.radians([0.0, 0.0, 30.0]))
+    T0 = offset_pose(np.eye(4), START_TRANSLATION, START_ROTATION)
     return {"points_world": X, "T_world_cam0": T0, "T_world_cam_star": np.eye(4)}
 
 
 def ours(steps: int, integrator: str) -> tuple[np.ndarray, float]:
-    """The camera positions along our path (steps + 1, 3) and the time per iteration (s)."""
-    sc = scenario()
-    # tolerances no run reaches: every iteration is run, like the peer's fixed step count
-    crit = OutcomeCriteria(
-        feature_tol_px=1e-300,
-        translation_tol=1e-300,
-        rotation_tol=1e-300,
-        twist_dead=1e-300,
-        max_iterations=steps + 1,
-    )
-    rig = FreeCamera(sc["points_world"], K, W, H, 1.0, integrator)
-    res = run_servo(
-        rig,
-        IdealSensor(),
-        ExactDepth(),
-        LawConfig("current", GAIN),
-        OutcomeRule(crit),
-        np.eye(4),
-        sc["T_world_cam0"],
-    )
+    """The camera positions along our path (steps + 1, 3) in the desired camera frame and
+    the time per iteration (s)."""
+    res = runner.run(our_scenario(steps, integrator), runner.RunOptions())
     # the loop's own time per step (the set-up and the trace's assembly are once per run)
-    return res.trace.translation_error, 1e-3 * res.timings["loop_ms_per_step"]
+    return res.trace.translation_error, 1e-3 * res.result.timings["loop_ms_per_step"]
 
 
 def peer(steps: int, repeats: int) -> dict:
     from scenarios.bench.peers.mvtb import run_mvtb
 
     sc = scenario()
+    K = CAMERA.intrinsics
     req = {
         **sc,
         "fx": K.fx,

@@ -27,8 +27,10 @@ import numpy as np
 from scenarios.core.paths import DOCS as DOCS_DIR
 from scenarios.core.paths import STUDIES_DIR
 from scenarios.core.readme_blocks import write_block
-from scenarios.study.execute import execute, read_dataset
-from scenarios.study.spec import StudySpec, study_from_dict
+from scenarios.study.dataset import read_dataset
+from scenarios.study.execute import execute
+from scenarios.study.spec import StudySpec
+from scenarios.study.spec_file import study_from_dict
 
 STUDIES = STUDIES_DIR
 DOCS = DOCS_DIR / "studies.md"

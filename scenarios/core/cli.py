@@ -19,7 +19,8 @@ from controllers.depth import ConstantDepth, PerturbedDepth, ScaledDepth
 from controllers.errors import ConfigurationError, IBVSError
 from controllers.ibvs import ConstantGain, InteractionChoice
 from controllers.sensors import check_noise
-from scenarios.core.runner import DEFAULT_OUT, RunOptions, run
+from scenarios.core.plan import RunOptions, make_plan
+from scenarios.core.runner import DEFAULT_OUT, execute
 from scenarios.core.scenario import Scenario
 
 
@@ -190,11 +191,11 @@ def options_from_args(args: argparse.Namespace) -> RunOptions:
         noise_px=args.noise,
         image_every=args.image_every,
         quiet=False,
-        viewer=_viewer(args),
+        sinks=_sinks(args),
     )
 
 
-def _viewer(args: argparse.Namespace):
+def _sinks(args: argparse.Namespace):
     """Rerun's --save / --connect / --serve of the command line (None: only the .rrd)."""
     from scenarios.recording import rerun_sinks
 
@@ -215,17 +216,18 @@ def handle_termination() -> None:
 def run_scenarios(
     parser: argparse.ArgumentParser, scenarios: Sequence[Scenario], args: argparse.Namespace
 ) -> int:
-    """Validate everything, then run each scenario; the exit status."""
+    """Validate everything and plan every run (each refusal before any work), then execute
+    each plan; the exit status."""
     try:
         opts = options_from_args(args)
-        selected = [apply_overrides(s, args) for s in scenarios]
+        plans = [make_plan(apply_overrides(s, args), opts) for s in scenarios]
     except IBVSError as exc:
         parser.error(str(exc))
     handle_termination()
     recordings = []
-    for scn in selected:
+    for plan in plans:
         try:
-            res = run(scn, opts)
+            res = execute(plan, opts)
         except IBVSError as exc:  # bad set-up (e.g. an unreachable pose): say it, no traceback
             print(f"{parser.prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 2
@@ -240,19 +242,8 @@ def run_scenarios(
             f"Open the recording{'s' if len(recordings) > 1 else ''} with:  uv run rerun "
             + " ".join(recordings)
         )
-    if opts.viewer is not None:
+    if opts.sinks is not None:
         from scenarios.recording import teardown
 
         teardown(args)
     return 0
-
-
-def main(scenarios: Callable[[], list[Scenario]], description: str, argv=None) -> int:
-    """The ``main()`` of a scenario script: parse options, run each scenario."""
-    probe = scenarios()
-    parser = argument_parser(description)
-    parser.add_argument(
-        "--only", choices=[s.name for s in probe], default=None, help="run only this scenario"
-    )
-    args = parser.parse_args(argv)
-    return run_scenarios(parser, [s for s in probe if args.only in (None, s.name)], args)

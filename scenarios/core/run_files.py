@@ -1,4 +1,5 @@
-"""Run scenario files (TOML, see scenarios/scenario_file.py and the README's "Scenario files").
+"""Run scenario files (TOML, see scenarios/core/scenario_file.py and docs/scenario-files.md),
+every section of them: a file with an ``[estimation]`` section is certify-then-servo.
 
 Usage: uv run scenarios/run.py FILE.toml [FILE.toml ...] [--out DIR] [--only NAME]
        [--steps N] [--seed S] [--ideal-features] [--noise σ] [--no-record] [--image-every N]

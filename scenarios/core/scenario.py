@@ -1,7 +1,8 @@
 """A scenario: everything that defines one servo experiment, as data.
 
 Written by hand in Python, or read from a TOML file (:mod:`scenarios.core.scenario_file`); run by
-:func:`scenarios.core.runner.run` on either world:
+:func:`scenarios.core.runner.run` (through :func:`scenarios.core.plan.make_plan`) on either
+world:
 
 * ``world = "panda"``: the MuJoCo Panda with its wrist camera (:class:`sim.panda_rig.PandaRig`),
   rendered dots through OpenCV (``features = "rendered"``) or the exact projection
@@ -56,7 +57,9 @@ class Scenario:
     T_world_cam_star: np.ndarray
     depth: object
     world: str = "panda"
-    features: str = "rendered"
+    #: "rendered" (the Panda's wrist image + OpenCV) or "ideal"; None: rendered on the Panda,
+    #: ideal on the free camera (which has no image)
+    features: str | None = None
     choice: InteractionChoice = InteractionChoice.DESIRED
     gain: Gain = field(default_factory=lambda: ConstantGain(5.0))
     limit: TwistLimit = field(default_factory=lambda: TwistLimit(0.25, 0.6))
@@ -76,7 +79,8 @@ class Scenario:
     hold_convergence: bool = False
     rendered_tolerance: tuple[float, float, float, float] = (0.5, 1e-3, math.radians(0.05), 1e-4)
     integrator: str = "exp"
-    #: certify-then-servo (scenarios/certify.py): explore, estimate and certify ẑ first (None: no)
+    #: certify-then-servo (controllers.estimation.ExplorationPlan): explore, estimate and
+    #: certify ẑ first, then servo (None: servo straight away)
     estimation: object = None
     #: faults injected at the sensor and the rig (controllers.sensors.FaultConfig; None: none)
     faults: object = None
@@ -89,6 +93,8 @@ class Scenario:
             )
         if self.world not in WORLDS:
             raise ConfigurationError(f"world must be one of {WORLDS}, got {self.world!r}")
+        if self.features is None:
+            object.__setattr__(self, "features", "rendered" if self.world == "panda" else "ideal")
         if self.features not in FEATURES:
             raise ConfigurationError(f"features must be one of {FEATURES}, got {self.features!r}")
         if not isinstance(self.target, Target):

@@ -33,6 +33,7 @@ from controllers.paper import load_paper_layout
 from scenarios.core.cli import OneLineParser
 from scenarios.core.paths import DOCS as DOCS_DIR
 from scenarios.core.readme_blocks import write_block
+from scenarios.experiments.rescue_table import rescue_lines, rescue_table
 
 SCRIPT = "scenarios/experiment.py estimation"
 DOCS = DOCS_DIR / "estimation.md"
@@ -232,64 +233,6 @@ def peer_table(steps: int = 60) -> dict:
         "offline": ours_off,
         "steps": kmax,
     }
-
-
-# --- the rescue on the Panda (rendered features) -------------------------------------------
-RESCUES = ("rescue_offline", "rescue_online", "rescue_planar", "rescue_refused")
-
-
-def rescue_table() -> list[dict]:
-    """The rescue files with rendered features, and the offline one servoed with the exact
-    depths from the same start (the rendered-detection floor of the pose error)."""
-    from controllers.depth import ExactDepth
-    from scenarios.core.certify import run_certified
-    from scenarios.core.runner import RunOptions
-    from scenarios.core.scenario_file import load_case
-
-    rows = []
-    for name, exact in [(n, False) for n in RESCUES] + [("rescue_offline", True)]:
-        r = run_certified(load_case(name), RunOptions(), ExactDepth() if exact else None)
-        c = r.final
-        row = {
-            "name": name + (" (servo with exact z)" if exact else ""),
-            "guess_max_real": r.guess.max_real,
-            "certified": r.certified,
-            "baseline_mm": 1e3 * c.baseline_m,
-            "worst_bound": c.certificate.worst_bound,
-            "margin": c.certificate.margin,
-            "sigma_px": c.sigma_px,
-            "outcome": r.outcome.value,
-            "tail_mm": float("nan"),
-            "tail_deg": float("nan"),
-        }
-        if r.result is not None and r.result.iterations > 50:
-            tr = r.result.trace
-            row["tail_mm"] = 1e3 * float(np.linalg.norm(tr.translation_error[-50:], axis=1).max())
-            row["tail_deg"] = float(
-                np.degrees(np.linalg.norm(tr.rotation_error[-50:], axis=1).max())
-            )
-        rows.append(row)
-    return rows
-
-
-def rescue_lines(rows: list[dict]) -> list[str]:
-    lines = [
-        "Certify-then-servo on the Panda with rendered features (`uv run "
-        "scenarios/certify.py scenarios/cases/rescue_*.toml`, seed 0):",
-        "",
-        "| scenario | guess: max Re eig Q | certified | motion (mm) | worst bound | "
-        "certified margin | σ̂ (px) | outcome | pose error, last 50 steps (mm, °) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        sig = "—" if not np.isfinite(r["sigma_px"]) else f"{r['sigma_px']:.3f}"
-        tail = "—" if not np.isfinite(r["tail_mm"]) else f"{r['tail_mm']:.2f}, {r['tail_deg']:.3f}"
-        lines.append(
-            f"| {r['name']} | {r['guess_max_real']:+.4f} | {'yes' if r['certified'] else 'no'} "
-            f"| {r['baseline_mm']:.0f} | {min(r['worst_bound'], 9.99):.4f} | "
-            f"{r['margin']:.4f} | {sig} | {r['outcome']} | {tail} |"
-        )
-    return lines
 
 
 # --- text ---

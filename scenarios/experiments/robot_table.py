@@ -40,8 +40,17 @@ ROBOT_CASES = (
 )
 
 
+#: feature errors below this (px) are floating-point round-off: their digits change with the
+#: MuJoCo build, so the table says "< 1e-9" instead of printing them
+ROUNDOFF_PX = 1e-9
+
+
 def _g(x, fmt=".3g") -> str:
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def _px(x) -> str:
+    return "< 1e-9" if x is not None and 0 <= x < ROUNDOFF_PX else _g(x)
 
 
 def _observed(s: dict) -> str:
@@ -55,7 +64,8 @@ def format_cells(summary: dict) -> list[str]:
     return [
         _observed(summary),
         _g(summary["departure_iteration"], "d"),
-        f"{_g(summary['feature_error_px']['final'])} / {_g(summary['final_translation_error_mm'])}",
+        f"{_px(summary['feature_error_px']['final'])} / "
+        f"{_g(summary['final_translation_error_mm'])}",
         agree,
     ]
 

@@ -1,7 +1,8 @@
 """Fig. 1 of the paper: stability regions over the estimated plane normal n̂(θ̂, φ̂).
 
-Image 500×500 px with K = [[500, 0, 250], [0, 500, 250], [0, 0, 1]] (the paper gives no
-intrinsics: a 53° field of view, chosen). True plane n = n(0, π/6) ≈ (0.5, 0, 0.866), d = 1 m.
+Image 500×500 px with K = [[500, 0, 250], [0, 500, 250], [0, 0, 1]] (scenarios.paper.common
+.K500: the paper gives no intrinsics, a 53° field of view, chosen). True plane
+n = n(0, π/6) ≈ (0.5, 0, 0.866), d = 1 m.
 Layouts (pixels, chosen to resemble the numbering visible in the extracted figure ticks):
 (a) points 1–3 (a triangle), (c) + point 4 inside the triangle, (e) + points 5–8,
 (g) + points 9–16 spread over the image. Grid: θ̂, φ̂ ∈ [−90°, 90°] at ``--step`` degrees.
@@ -20,9 +21,9 @@ import numpy as np
 from controllers.depth import plane_normal
 from controllers.maps import cell_of, map_fractions, planar_stability_map
 from scenarios.core.cli import OneLineParser, out_dir, positive_float
-from scenarios.paper import common as pc
+from scenarios.core.jsonio import write_json
+from scenarios.paper.common import K500
 
-K500 = np.array([[500.0, 0.0, 250.0], [0.0, 500.0, 250.0], [0.0, 0.0, 1.0]])
 N_TRUE = plane_normal(0.0, math.pi / 6)
 D_TRUE = 1.0
 POINTS = np.array(
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     maps = res.pop("_maps")
     args.out.mkdir(parents=True, exist_ok=True)
     plot_maps(POINTS, maps, res, args.out / "fig1_planar_maps.png", "hand-chosen layouts")
-    pc.write_json(args.out / "fig1_planar_maps.json", res)
+    write_json(args.out / "fig1_planar_maps.json", res)
     for name, f in res["layouts"].items():
         print(
             f"{name}: stable {f['stable']:.3f} unstable {f['unstable']:.3f} discarded "

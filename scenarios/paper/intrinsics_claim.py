@@ -7,7 +7,8 @@ skew stays 0). The true camera is K (640×480, fovy 45°: fx = fy ≈ 579.4 px, 
 cy = 239.5). The analysis (eq. 8 with K̂ ≠ K: all six eigenvalues of Q = −L̂(ẑ, ŝ)⁺ H L) is
 evaluated at s = s* for the stable depth set (ẑ = 0.88 m); then the smallest ε (0–50 %,
 0.5 % steps) that destabilizes each single-parameter and all-same-sign direction; finally the
-worst 10 % variant is run in the free-camera simulator.
+worst 10 % variant is run on the free-flying camera (scenarios/cases/free_paper_stable.toml with
+K̂ of those factors, through the one runner).
 
     uv run scenarios/paper_figure.py intrinsics --out out/intrinsics
 """
@@ -21,10 +22,11 @@ import numpy as np
 
 from controllers.camera import normalized_to_pixels
 from controllers.paper import load_paper_layout
-from controllers.stability import closed_loop_eigenvalues
+from controllers.stability import closed_loop_eigenvalues_at, equilibrium_from_pixels
 from scenarios.core.cli import OneLineParser, out_dir, unit_fraction
+from scenarios.core.jsonio import write_json
+from scenarios.core.runner import RunOptions, run
 from scenarios.paper import common as pc
-from scenarios.paper.free_camera import simulate
 
 PARAMS = ("fx", "fy", "cx", "cy")
 
@@ -33,7 +35,8 @@ def max_real(layout, case: str, factors: dict) -> float:
     K = layout.intrinsics
     c = layout.case(case)
     p = normalized_to_pixels(layout.s_star, K.K)
-    eig = closed_loop_eigenvalues(p, c.z, c.z_hat, K.K, K.scaled(**factors).K)
+    eq = equilibrium_from_pixels(p, c.z, c.z_hat, K.K, K.scaled(**factors).K)
+    eig = closed_loop_eigenvalues_at(eq)
     return float(eig.real.max())
 
 
@@ -64,12 +67,8 @@ def run_all(eps: float = 0.10, case: str = "stable") -> dict:
                 thr = float(e)
                 break
         thresholds[name] = thr
-    wf = {k: 1.0 + eps * s for k, s in zip(PARAMS, worst["signs"])}
-    run = simulate(
-        pc.scene(layout, case, layout.intrinsics.scaled(**wf)),
-        pc.initial_camera_pose(),
-        pc.config(),
-    )
+    worst_factors = tuple(1.0 + eps * s for s in worst["signs"])  # in the order of PARAMS
+    worst_run = run(pc.free_paper(case, intrinsics_factors=worst_factors), RunOptions())
     return {
         "case": case,
         "eps": eps,
@@ -88,7 +87,10 @@ def run_all(eps: float = 0.10, case: str = "stable") -> dict:
         "worst": worst,
         "max_real_nominal": max_real(layout, case, {}),
         "threshold_eps": thresholds,
-        "worst_run": run.summary(),
+        "worst_run": {
+            k: worst_run.summary[k]
+            for k in ("outcome", "outcome_iteration", "reason", "feature_error_px", "K_hat")
+        },
     }
 
 
@@ -98,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eps", type=unit_fraction, default=0.10)
     args = ap.parse_args(argv)
     res = run_all(args.eps)
-    pc.write_json(args.out / "intrinsics_claim.json", res)
+    write_json(args.out / "intrinsics_claim.json", res)
     print(
         f"stable case, ±{100 * args.eps:.0f} % on (fx, fy, cx, cy): {res['n_unstable']} of "
         f"{res['n_combinations']} combinations unstable; worst signs {res['worst']['signs']} "

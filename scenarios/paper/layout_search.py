@@ -33,8 +33,8 @@ import numpy as np
 
 from controllers.errors import InvalidInputError
 from scenarios.core.cli import OneLineParser, nonnegative_int, out_dir, positive_float, positive_int
+from scenarios.core.jsonio import write_json
 from scenarios.core.progress import progress
-from scenarios.paper import common as pc
 from scenarios.paper import fig1_planar_maps as f1
 
 BORDER, MIN_SEP, MIN_ANGLE_DEG = 20.0, 30.0, 15.0
@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     res = run_all(args.samples, args.seed, args.step)
     layouts = res.pop("_layouts")
     plot_examples(res, layouts, args.out)
-    pc.write_json(args.out / "fig1_layout_search.json", res)
+    write_json(args.out / "fig1_layout_search.json", res)
     print(f"{res['n_samples']} layouts (seed {res['seed']}, {res['search_step_deg']:g}° grid):")
     for s, f in res["fraction_holds"].items():
         ex = res["examples"][s]

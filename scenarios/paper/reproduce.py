@@ -23,10 +23,11 @@ from controllers.paper import load_paper_layout
 from controllers.stability import predict
 from scenarios.bench import analysis as bench_analysis
 from scenarios.core import readme_blocks
+from scenarios.core.jsonio import write_json
 from scenarios.core.progress import progress
-from scenarios.paper import common as pc
 from scenarios.paper import (
     fig1_planar_maps,
+    fig2_plots,
     fig2_sufficient_regions,
     fig3_4_free_camera,
     intrinsics_claim,
@@ -54,7 +55,7 @@ def cheap_rows(out: Path | None = None) -> list[str]:
     f1 = fig1_planar_maps.run_all(0.5)
     maps = f1.pop("_maps")
     if out is not None:
-        pc.write_json(out / "fig1" / "fig1_planar_maps.json", f1)
+        write_json(out / "fig1" / "fig1_planar_maps.json", f1)
         FIGURES.append(
             fig1_planar_maps.plot_maps(
                 fig1_planar_maps.POINTS,
@@ -134,7 +135,7 @@ def search_rows(out: Path) -> list[str]:
     """Fig. 1 statements over random layouts (scenarios/paper_figure.py layout_search)."""
     r = fig1_layout_search.run_all()
     FIGURES.extend(fig1_layout_search.plot_examples(r, r.pop("_layouts"), out / "fig1_search"))
-    pc.write_json(out / "fig1_search" / "fig1_layout_search.json", r)
+    write_json(out / "fig1_search" / "fig1_layout_search.json", r)
     n = r["n_samples"]
     cmd = "`uv run scenarios/paper_figure.py layout_search`"
     rows = []
@@ -169,10 +170,10 @@ def search_rows(out: Path) -> list[str]:
 def fig2_rows(out: Path) -> list[str]:
     """Fig. 2: μ of the paper vs the rank bound, the search, the exact/sufficient ratios."""
     r = fig2_sufficient_regions.run_all()
-    FIGURES.extend(fig2_sufficient_regions._plot(r, out / "fig2"))
+    FIGURES.extend(fig2_plots.plot_regions(r, out / "fig2"))
     r.pop("_regions")
     r.pop("_layouts")
-    pc.write_json(out / "fig2" / "fig2_sufficient_regions.json", r)
+    write_json(out / "fig2" / "fig2_sufficient_regions.json", r)
     L, b, s = r["layouts"], r["bound"], r["search"]
     cmd = "`uv run scenarios/paper_figure.py fig2`"
 
@@ -224,12 +225,7 @@ def fig2_rows(out: Path) -> list[str]:
 def fig3_4(out: Path) -> dict:
     """Figs. 3–4: the runs, the figure and one recording per run (under out/fig3_4)."""
     f34 = fig3_4_free_camera.run_all()
-    runs, mc, scenes = f34.pop("_runs"), f34.pop("_mc"), f34.pop("_scenes")
-    d = out / "fig3_4"
-    FIGURES.append(fig3_4_free_camera.plot_figure(f34, runs, mc, d / "fig3_4_free_camera.png", 0))
-    for key, r in runs.items():
-        FIGURES.append(pc.log_run_rrd(r, d / f"{key}.rrd", key, scenes[key.split("_")[0]]))
-    pc.write_json(d / "fig3_4_free_camera.json", f34)
+    FIGURES.extend(fig3_4_free_camera.write_outputs(f34, out / "fig3_4"))
     return f34
 
 
@@ -244,44 +240,46 @@ def build_body(out: Path) -> str:
     f34 = fig3_4(out)
     stages.update()
     ic = intrinsics_claim.run_all()
-    pc.write_json(out / "intrinsics_claim.json", ic)
+    write_json(out / "intrinsics_claim.json", ic)
     stages.update()
     rows_f2 = fig2_rows(out)
     stages.update()
     rows_s = search_rows(out)
     stages.update()
     b = bench_analysis.run_all()
-    pc.write_json(out / "bench_analysis.json", b)
+    write_json(out / "bench_analysis.json", b)
     stages.update()
     stages.close()
     rows_f34 = free_camera_rows(f34, ic)
-    return assemble(rows0, rows_f34, rows_s, rows_f2, b)
+    return assemble(rows0, rows_f34, rows_s, rows_f2, b, f34["settings"])
 
 
 def free_camera_rows(f34: dict, ic: dict) -> list[str]:
     """The claims table's rows of Figs. 3–4 and of the intrinsics claim."""
     st, un = f34["cases"]["stable"], f34["cases"]["unstable"]
+    sc, uc = st["clean"], un["clean"]
+    lam_dt = f34["settings"]["lambda"] * f34["settings"]["dt"]
+    sigma = f"{f34['settings']['noise_px']:g}"
     return [
         _row(
             "stable case converges (free camera)",
             "stable",
-            f"{st['clean']['outcome']} at iteration {st['clean']['outcome_iteration']}, "
-            f"final {st['clean']['feature_error_final_px']:.3g} px",
-            _yn(st["clean"]["outcome"] == "converged"),
+            f"{sc['outcome']} at iteration {sc['outcome_iteration']}, "
+            f"final {sc['feature_error_px']['final']:.3g} px",
+            _yn(sc["outcome"] == "converged"),
             "`uv run scenarios/paper_figure.py fig3_4`",
         ),
         _row(
             "unstable case first looks stable, then errors grow (Fig. 3)",
             "growth after ~200 iterations",
-            f"min {un['clean']['feature_error_min_px']:.3g} px at iteration "
-            f"{un['clean']['feature_error_min_iteration']}, {un['clean']['outcome']} at "
-            f"{un['clean']['outcome_iteration']} "
-            f"(‖t‖ {un['clean']['translation_final_mm']:.0f} mm)",
-            f"yes (time scale set by λΔt = {pc.LAM * pc.DT:.2f}: divergence ∝ 1/(λΔt·λ+))",
+            f"min {uc['feature_error_px']['min']:.3g} px at iteration "
+            f"{uc['feature_error_px']['min_iteration']}, {uc['outcome']} at "
+            f"{uc['outcome_iteration']} (‖t‖ {uc['final_translation_error_mm']:.0f} mm)",
+            f"yes (time scale set by λΔt = {lam_dt:.2f}: divergence ∝ 1/(λΔt·λ+))",
             "`uv run scenarios/paper_figure.py fig3_4`",
         ),
         _row(
-            "σ = 1 px noise accelerates divergence (Fig. 4)",
+            f"σ = {sigma} px noise accelerates divergence (Fig. 4)",
             "diverges sooner",
             f"{un['noise_mc']['runs']} seeds: {100 * un['noise_mc']['diverged_fraction']:.0f} % "
             f"diverge (median iteration {un['noise_mc']['diverged_iteration_median']}), "
@@ -305,8 +303,25 @@ def free_camera_rows(f34: dict, ic: dict) -> list[str]:
     ]
 
 
-def assemble(rows0, rows_f34, rows_s, rows_f2, b: dict) -> str:
-    """The block: the settings, the claims table in the paper's order, the speed line."""
+def _vector(values, unit: str) -> str:
+    """(−1, −1, −1) with the typographic minus, each value with its unit."""
+    return "(" + ", ".join(f"{v:g}{unit}".replace("-", "−") for v in values) + ")"
+
+
+def settings_text(settings: dict) -> str:
+    """The settings sentence of the block, from the free-camera runs' ``settings`` (read from
+    the case files by scenarios.paper.common.settings)."""
+    t0 = _vector((1e3 * v for v in settings["t0_m"]), "")
+    r0 = _vector((round(v, 9) for v in settings["r0_deg"]), "°")
+    return (
+        f"Settings: λ = {settings['lambda']:g} s⁻¹, Δt = {settings['dt']:g} s, t0 = {t0} mm, "
+        f"θu0 = {r0}."
+    )
+
+
+def assemble(rows0, rows_f34, rows_s, rows_f2, b: dict, settings: dict) -> str:
+    """The block: the settings (of the free-camera runs, ``settings``), the claims table in
+    the paper's order, the speed line."""
     lines = [
         "",
         "## Reproduction of the paper (free-flying camera, exact projection)",
@@ -315,8 +330,7 @@ def assemble(rows0, rows_f34, rows_s, rows_f2, b: dict) -> str:
         "`scenarios/paper_figure.py fig1` (the paper's figures are lost; the hand verdicts hold "
         "for those layouts only) and a seeded search over random reasonable layouts in "
         "`scenarios/paper_figure.py layout_search`. Fig. 2: `scenarios/paper_figure.py fig2` "
-        "(hand layouts and a seeded search). Settings: λ = "
-        f"{pc.LAM:g} s⁻¹, Δt = {pc.DT:g} s, t0 = (−1, −1, −1) mm, θu0 = (0.48°, 0.96°, 1.44°).",
+        "(hand layouts and a seeded search). " + settings_text(settings),
         "",
         "| claim | paper | this project | holds? | command |",
         "|---|---|---|---|---|",

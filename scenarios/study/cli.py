@@ -3,7 +3,7 @@
 Usage: uv run scenarios/study.py SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS]
        [--resume]
 
-The study file (scenarios/study_spec.py; examples in scenarios/studies/) is validated before
+The study file (:mod:`scenarios.study.spec`; examples in scenarios/studies/) is validated before
 anything runs: a bad file ends with exit status 2 and one line naming the key. Runs are
 computed in chunks on Dask distributed — a LocalCluster of N worker processes on 127.0.0.1
 (default N = the number of cores; ``--workers 0``: in-process, no Dask) or the cluster whose
@@ -20,8 +20,9 @@ from pathlib import Path
 
 from controllers.errors import IBVSError
 from scenarios.core.cli import OneLineParser, check_out_dir, handle_termination
-from scenarios.study.execute import execute, read_dataset
-from scenarios.study.spec import load_study
+from scenarios.study.dataset import read_dataset
+from scenarios.study.execute import execute
+from scenarios.study.spec_file import load_study
 
 
 def parser() -> OneLineParser:

@@ -38,30 +38,23 @@ Factors (name: meaning, unit; default):
 * ``layout_points``: 0 = the base target; n ≥ 4 = a seeded random layout of n points;
 * ``noise_px``: Gaussian pixel noise σ (px); ``intrinsics_error``: K̂ = K with fx, fy × (1 + e).
 
-Every key is validated before anything runs: :func:`load_study` raises
-:class:`controllers.errors.ConfigurationError` with one line naming the file and the key.
+Every key is validated before anything runs: :func:`scenarios.study.spec_file.load_study`
+raises :class:`controllers.errors.ConfigurationError` with one line naming the file and the key.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import tomllib
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
-from controllers.errors import ConfigurationError, IBVSError
-from controllers.ibvs import ConstantGain, InteractionChoice
+from controllers.ibvs import InteractionChoice
 from scenarios.core.scenario import Scenario
-from scenarios.core.scenario_file import load_scenario, scenario_from_dict
 
 WORLDS = ("free_camera", "panda_ideal", "panda_rendered")
 DEPTH_MODELS = ("uniform", "planar", "scale", "base")
 CHOICES = tuple(c.value for c in InteractionChoice)
-_TOP_KEYS = ("name", "description", "seed", "replicates", "chunk_size", "steps", "base", "factors")
-MAX_RUNS = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -76,39 +69,36 @@ class Factor:
     check: object  # value -> str | None
 
 
-def _in(choices):
+def _one_of(choices):
+    """The check of a category factor: the value is one of ``choices``."""
     return lambda v: None if v in choices else "one of " + ", ".join(f'"{c}"' for c in choices)
 
 
-def _num(ok, what):
+def _finite_and(ok, what: str):
+    """The check of a number factor: the value is finite and ``ok(v)``, else ``what``."""
     return lambda v: None if math.isfinite(v) and ok(v) else what
 
 
-FACTORS = {
-    f.name: f
-    for f in (
-        Factor("world", "category", "", None, _in(WORLDS)),
-        Factor("depth_model", "category", "", "uniform", _in(DEPTH_MODELS)),
-        Factor("depth_error", "number", "", 0.0, _num(lambda v: v >= 0, "a number ≥ 0")),
-        Factor("interaction", "category", "", None, _in(CHOICES)),
-        Factor("gain", "number", "1/s", None, _num(lambda v: v > 0, "a number > 0 (1/s)")),
-        Factor("roll_deg", "number", "deg", 0.0, _num(lambda v: True, "a finite number (°)")),
-        Factor("rotation_deg", "number", "deg", 0.0, _num(lambda v: v >= 0, "a number ≥ 0 (°)")),
-        Factor("translation_mm", "number", "mm", 0.0, _num(lambda v: v >= 0, "a number ≥ 0")),
-        Factor("distance_ratio", "number", "", 1.0, _num(lambda v: v > 0, "a number > 0")),
-        Factor(
-            "layout_points",
-            "integer",
-            "",
-            0,
-            lambda v: (
-                None if v == 0 or 4 <= v <= 64 else "0 (the base target) or an integer in [4, 64]"
-            ),
-        ),
-        Factor("noise_px", "number", "px", 0.0, _num(lambda v: v >= 0, "a number ≥ 0 (px)")),
-        Factor("intrinsics_error", "number", "", 0.0, _num(lambda v: v > -1, "a number > −1")),
-    )
-}
+def _layout_size(v) -> str | None:
+    """The check of ``layout_points``: 0 (the base target) or a random layout of 4 to 64."""
+    return None if v == 0 or 4 <= v <= 64 else "0 (the base target) or an integer in [4, 64]"
+
+
+_FACTOR_LIST = (
+    Factor("world", "category", "", None, _one_of(WORLDS)),
+    Factor("depth_model", "category", "", "uniform", _one_of(DEPTH_MODELS)),
+    Factor("depth_error", "number", "", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0")),
+    Factor("interaction", "category", "", None, _one_of(CHOICES)),
+    Factor("gain", "number", "1/s", None, _finite_and(lambda v: v > 0, "a number > 0 (1/s)")),
+    Factor("roll_deg", "number", "deg", 0.0, _finite_and(lambda v: True, "a finite number (°)")),
+    Factor("rotation_deg", "number", "deg", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0 (°)")),
+    Factor("translation_mm", "number", "mm", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0")),
+    Factor("distance_ratio", "number", "", 1.0, _finite_and(lambda v: v > 0, "a number > 0")),
+    Factor("layout_points", "integer", "", 0, _layout_size),
+    Factor("noise_px", "number", "px", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0 (px)")),
+    Factor("intrinsics_error", "number", "", 0.0, _finite_and(lambda v: v > -1, "a number > −1")),
+)
+FACTORS = {f.name: f for f in _FACTOR_LIST}
 #: the order of a row's factor columns
 FACTOR_NAMES = tuple(FACTORS)
 
@@ -203,246 +193,3 @@ class StudySpec:
             return replace(scn, world="free_camera", features="ideal", steps=self.steps)
         features = "ideal" if world == "panda_ideal" else "rendered"
         return replace(scn, world="panda", features=features, steps=self.steps)
-
-
-# --- reading ---------------------------------------------------------------------------------
-def _fail(source: str, key: str, value, expected: str) -> ConfigurationError:
-    from scenarios.core.scenario_file import _show
-
-    shown = "" if value is _MISSING else f" = {_show(value)}"
-    what = "missing; expected" if value is _MISSING else "expected"
-    return ConfigurationError(f"{source}: {key}{shown}: {what} {expected}")
-
-
-_MISSING = object()
-
-
-def load_study(path: str | Path) -> StudySpec:
-    """Read and validate a study file (ConfigurationError: one line naming the key)."""
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-        data = tomllib.loads(raw.decode("utf-8"))
-    except OSError as exc:
-        raise ConfigurationError(f"{source}: cannot read the file: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigurationError(f"{source}: not UTF-8 text: {exc.reason}") from None
-    except tomllib.TOMLDecodeError as exc:
-        msg = " ".join(str(exc).split())
-        raise ConfigurationError(f"{source}: TOML syntax error: {msg}") from None
-    return study_from_dict(data, source, Path(path).resolve().parent, hashlib.sha256(raw))
-
-
-def study_from_dict(data: dict, source: str, folder: Path, digest=None) -> StudySpec:
-    """Validate the parsed study ``data``; ``folder`` resolves ``base.file``."""
-    for key in data:
-        if key not in _TOP_KEYS:
-            raise ConfigurationError(
-                f"{source}: {key}: unknown key; expected one of: {', '.join(_TOP_KEYS)}"
-            )
-    name = _top(
-        data,
-        source,
-        "name",
-        _MISSING,
-        lambda v: isinstance(v, str) and v != "" and all(c.isalnum() or c in "_-." for c in v),
-        "a non-empty name (letters, digits, _ - .)",
-    )
-    desc = _top(data, source, "description", "", lambda v: isinstance(v, str), "a string")
-    seed = _top(data, source, "seed", 0, lambda v: _int(v) and v >= 0, "an integer ≥ 0")
-    reps = _top(data, source, "replicates", 1, lambda v: _int(v) and v >= 1, "an integer ≥ 1")
-    chunk = _top(
-        data,
-        source,
-        "chunk_size",
-        1000,
-        lambda v: _int(v) and 1 <= v <= 10**6,
-        "an integer in [1, 1000000]",
-    )
-    base = _base(data, source, folder)
-    steps = _top(data, source, "steps", base.steps, lambda v: _int(v) and v >= 1, "an integer ≥ 1")
-    factors = _factors(data, source, base)
-    digest = digest or hashlib.sha256(repr(sorted(data.items())).encode())
-    spec = StudySpec(
-        name, desc, source, digest.hexdigest()[:16], seed, reps, chunk, steps, base, factors
-    )
-    if spec.total_runs > MAX_RUNS:
-        raise ConfigurationError(
-            f"{source}: replicates = {reps}: the study would have {spec.total_runs} runs "
-            f"(> {MAX_RUNS}); fewer levels or replicates"
-        )
-    _check_worlds(spec, source)
-    return spec
-
-
-def _int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _top(data, source, key, default, ok, expected):
-    if key not in data:
-        if default is _MISSING:
-            raise _fail(source, key, _MISSING, expected)
-        return default
-    v = data[key]
-    if not ok(v):
-        raise _fail(source, key, v, expected)
-    return v
-
-
-def _base(data: dict, source: str, folder: Path) -> Scenario:
-    b = data.get("base", _MISSING)
-    if b is _MISSING or not isinstance(b, dict):
-        raise _fail(source, "base", b, 'a table with file = "scenario.toml" or [base.scenario]')
-    for key in b:
-        if key not in ("file", "scenario"):
-            raise ConfigurationError(
-                f"{source}: base.{key}: unknown key; expected file or scenario"
-            )
-    if ("file" in b) == ("scenario" in b):
-        raise _fail(source, "base", b, 'exactly one of file = "..." or [base.scenario]')
-    try:
-        if "file" in b:
-            if not isinstance(b["file"], str):
-                raise _fail(source, "base.file", b["file"], "a path (string)")
-            path = Path(b["file"])
-            return load_scenario(path if path.is_absolute() else folder / path)
-        if not isinstance(b["scenario"], dict):
-            raise _fail(source, "base.scenario", b["scenario"], "a table (a scenario file's keys)")
-        return scenario_from_dict(b["scenario"], f"{source}: base.scenario")
-    except ConfigurationError as exc:
-        if str(exc).startswith(source):
-            raise
-        raise ConfigurationError(f"{source}: base: {exc}") from None
-
-
-def _factors(data: dict, source: str, base: Scenario) -> dict:
-    t = data.get("factors", {})
-    if not isinstance(t, dict):
-        raise _fail(source, "factors", t, "a table [factors]")
-    for key in t:
-        if key not in FACTORS:
-            raise ConfigurationError(
-                f"{source}: factors.{key}: unknown factor; expected one of: "
-                + ", ".join(FACTOR_NAMES)
-            )
-    defaults = {
-        "world": "free_camera"
-        if base.world == "free_camera"
-        else ("panda_ideal" if base.features == "ideal" else "panda_rendered"),
-        "interaction": base.choice.value,
-        "gain": _base_gain(base),
-    }
-    out = {}
-    for name, f in FACTORS.items():
-        default = defaults.get(name, f.default)
-        out[name] = (
-            _levels(f, t[name], f"{source}: factors.{name}")
-            if name in t
-            else Levels(grid=(default,))
-        )
-        if out[name].grid is not None and None in out[name].grid:
-            raise ConfigurationError(
-                f"{source}: factors.{name}: the base's law has no constant gain; give a gain"
-            )
-    err = out["depth_error"]
-    if "uniform" in _values(out["depth_model"]) and _upper(err) >= 1:
-        raise _fail(
-            source,
-            "factors.depth_error",
-            t.get("depth_error"),
-            'values < 1 with depth_model = "uniform" (ε ∈ (−ρ, ρ), ẑ > 0)',
-        )
-    if "planar" in _values(out["depth_model"]) and _upper(err) >= 60:
-        raise _fail(
-            source,
-            "factors.depth_error",
-            t.get("depth_error"),
-            'a tilt < 60 (degrees) with depth_model = "planar"',
-        )
-    return out
-
-
-def _base_gain(base: Scenario):
-    return float(base.gain.lam) if isinstance(base.gain, ConstantGain) else None
-
-
-def _values(lv: Levels) -> tuple:
-    return lv.grid if lv.grid is not None else ()
-
-
-def _upper(lv: Levels) -> float:
-    return lv.uniform[1] if lv.uniform is not None else max(float(v) for v in lv.grid)
-
-
-def _levels(f: Factor, v, where: str) -> Levels:
-    """The levels of factor ``f`` read from ``v`` (``where``: "file: factors.name")."""
-    kind = {"category": "a string", "number": "a number", "integer": "an integer"}[f.kind]
-    expected = f"{kind} ({f.check(_probe(f))}) or a list of them"
-    if f.kind == "number":
-        expected += ", { uniform = [low, high] } or { linspace = [low, high, count] }"
-    if isinstance(v, dict):
-        if f.kind != "number" or len(v) != 1 or next(iter(v)) not in ("uniform", "linspace"):
-            raise ConfigurationError(f"{where} = {_shown(v)}: expected {expected}")
-        ((how, arg),) = v.items()
-        if how == "uniform":
-            ok = isinstance(arg, list) and len(arg) == 2 and all(_is_num(a) for a in arg)
-            if not (ok and arg[0] <= arg[1] and all(f.check(float(a)) is None for a in arg)):
-                raise ConfigurationError(
-                    f"{where}.uniform = {_shown(arg)}: expected [low, high], low ≤ high, each "
-                    f"{f.check(_probe(f))}"
-                )
-            return Levels(uniform=(float(arg[0]), float(arg[1])))
-        ok = isinstance(arg, list) and len(arg) == 3 and all(_is_num(a) for a in arg[:2])
-        if not (ok and _int(arg[2]) and 1 <= arg[2] <= 10_000):
-            raise ConfigurationError(
-                f"{where}.linspace = {_shown(arg)}: expected [low, high, count in [1, 10000]]"
-            )
-        v = [float(x) for x in np.linspace(arg[0], arg[1], arg[2])]
-    values = v if isinstance(v, list) else [v]
-    typed = {"category": lambda x: isinstance(x, str), "number": _is_num, "integer": _int}
-    out = []
-    for x in values:
-        if not typed[f.kind](x) or f.check(float(x) if f.kind == "number" else x) is not None:
-            raise ConfigurationError(f"{where} = {_shown(v)}: expected {expected}")
-        out.append(float(x) if f.kind == "number" else x)
-    if not out or len(set(out)) != len(out):
-        raise ConfigurationError(f"{where} = {_shown(v)}: expected distinct levels (at least one)")
-    return Levels(grid=tuple(out))
-
-
-def _shown(v) -> str:
-    from scenarios.core.scenario_file import _show
-
-    return _show(v)
-
-
-def _probe(f: Factor):
-    return {"category": "?", "number": math.nan, "integer": -1}[f.kind]
-
-
-def _is_num(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _check_worlds(spec: StudySpec, source: str) -> None:
-    """What the batched free camera cannot do is said now, not after hours of runs."""
-    base = spec.base
-    if "free_camera" in _values(spec.factors["world"]):
-        problems = []
-        if math.isfinite(base.limit.max_linear) or math.isfinite(base.limit.max_angular):
-            problems.append("law.max_linear_m_s / max_angular_rad_s = inf (no twist saturation)")
-        if base.hold_convergence:
-            problems.append("criteria.hold_to_end = false")
-        if base.integrator != "exp":
-            problems.append('integrator = "exp"')
-        if problems:
-            raise ConfigurationError(
-                f'{source}: factors.world = "free_camera": the batched free camera needs a '
-                f"base with " + ", ".join(problems)
-            )
-    try:
-        for world in _values(spec.factors["world"]):
-            spec.scenario_for(world)
-    except IBVSError as exc:
-        raise ConfigurationError(f"{source}: factors.world: {exc}") from None

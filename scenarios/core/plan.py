@@ -1,0 +1,246 @@
+"""A scenario plus the run's options, resolved once into a plan the runner only executes.
+
+:func:`make_plan` is where a :class:`scenarios.core.scenario.Scenario` stops travelling: every
+choice that depends on the scenario and the options (the world and its rig factory, rendered or
+ideal features, the pixel noise, the sensor and its faults, the law, the outcome rule and its
+budget, K̂, the start pose, the depth source, the estimation phase) is decided here, and every
+section that the world or mode cannot honour is refused here, in one line, before any work.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from controllers.camera import Intrinsics
+from controllers.depth import as_depth_source
+from controllers.errors import ConfigurationError
+from controllers.estimation import ExplorationPlan
+from controllers.ibvs import LawConfig
+from controllers.lie import offset_pose
+from controllers.outcome import Outcome, OutcomeRule
+from controllers.rig import CameraRig
+from controllers.sensors import FaultConfig, IdealSensor, check_noise, with_faults, with_noise
+from scenarios.core.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Choices common to every run (the command line's). ``out`` None: write nothing (the
+    result is returned); the command line writes to ``out/`` by default.
+
+    steps: the iteration cap (None: the scenario's); seed: of every random draw;
+    ideal_features: exact projection instead of rendering + OpenCV (always so for the free
+    camera); record: write the .rrd; record_threaded: log from a worker thread (True) or in the
+    loop itself; image_every: log the wrist image every this many steps (JPEG); noise_px: pixel
+    noise σ (px; None: the scenario's); quiet: print nothing; sinks: where else the recording
+    streams (scenarios.recording.RerunSinks of --save / --connect / --serve; None: only the
+    .rrd in ``out``).
+    """
+
+    out: Path | None = None
+    steps: int | None = None
+    seed: int = 0
+    ideal_features: bool = False
+    record: bool = True
+    record_threaded: bool = True
+    image_every: int = 2
+    noise_px: float | None = None
+    quiet: bool = True
+    sinks: object | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class RunPlan:
+    """One run, decided (see the module docstring); everything the runner, the recorder and the
+    summaries need, and nothing they would have to look up in the scenario again.
+
+    make_rig: builds the camera rig (a MuJoCo world only for the Panda), called once;
+    sensor: the feature sensor (rendered dots or the projection, noise, faults); law / rule:
+    the IBVS law and the outcome rule (budget and rendered tolerance floors included); K_hat:
+    the controller's intrinsics; depth: the depth source (the scenario's guess ẑ);
+    estimation: the certify-then-servo phase (None: servo straight away); target_points:
+    the target in the world (n, 3) m; target_plate: (T_world_target, plate size m) of a planar
+    target (None: none); image_size: (W, H) px; settings: the scenario's settings as the JSON
+    summary reports them.
+    """
+
+    name: str
+    description: str
+    world: str
+    rendered: bool
+    noise_px: float
+    steps: int
+    seed: int
+    make_rig: Callable[[], CameraRig]
+    sensor: object
+    law: LawConfig
+    rule: OutcomeRule
+    K_hat: Intrinsics
+    T_world_cam_star: np.ndarray
+    T_world_cam_start: np.ndarray
+    depth: object
+    estimation: ExplorationPlan | None
+    faults: FaultConfig | None
+    expected: Outcome | None
+    target_points: np.ndarray
+    target_plate: tuple | None
+    image_size: tuple[int, int]
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def features(self) -> str:
+        return "rendered + OpenCV" if self.rendered else "ideal projection"
+
+
+def make_plan(scn: Scenario, opts: RunOptions) -> RunPlan:
+    """The plan of ``scn`` under ``opts`` (ConfigurationError, one line, before any work)."""
+    steps = check_options(opts) or scn.steps
+    rendered = scn.world == "panda" and scn.features == "rendered" and not opts.ideal_features
+    noise = scn.noise_px if opts.noise_px is None else check_noise(opts.noise_px)
+    refuse_unhonoured(scn)
+    faults = scn.faults
+    T_target = scn.T_world_target
+    return RunPlan(
+        name=scn.name,
+        description=scn.description,
+        world=scn.world,
+        rendered=rendered,
+        noise_px=float(noise),
+        steps=steps,
+        seed=opts.seed,
+        make_rig=rig_factory(scn, opts.seed),
+        sensor=build_sensor(scn.camera.width, scn.camera.height, rendered, noise, faults),
+        law=scn.law,
+        rule=scn.rule(steps, rendered),
+        K_hat=estimated_intrinsics(scn),
+        T_world_cam_star=scn.T_world_cam_star,
+        T_world_cam_start=offset_pose(
+            scn.T_world_cam_star, scn.initial_translation, scn.initial_rotation
+        ),
+        depth=as_depth_source(scn.depth),
+        estimation=scn.estimation,
+        faults=faults,
+        expected=scn.expected,
+        target_points=scn.target.points_in(T_target),
+        target_plate=(T_target, scn.target.plate_size) if scn.world == "panda" else None,
+        image_size=(scn.camera.width, scn.camera.height),
+        settings={
+            "control_period_s": scn.control_period,
+            "interaction": scn.choice.value,
+            "gain": repr(scn.gain),
+            "intrinsics_factors": list(scn.intrinsics_factors),
+            "initial_translation_m": list(scn.initial_translation),
+            "initial_rotation_deg": [math.degrees(a) for a in scn.initial_rotation],
+        },
+    )
+
+
+def refuse_unhonoured(scn: Scenario) -> None:
+    """Refuse a section the scenario's world cannot honour (ConfigurationError, one line)."""
+    faults = scn.faults
+    if faults is not None and not isinstance(faults, FaultConfig):
+        raise ConfigurationError(f"{scn.name}: faults must be a FaultConfig, got {faults!r}")
+    if scn.estimation is not None and not isinstance(scn.estimation, ExplorationPlan):
+        raise ConfigurationError(
+            f"{scn.name}: estimation must be a controllers.estimation.ExplorationPlan, "
+            f"got {scn.estimation!r}"
+        )
+    if scn.world == "panda":
+        if scn.integrator != "exp":
+            raise ConfigurationError(
+                f"{scn.name}: integrator = {scn.integrator!r} is the free camera's pose update; "
+                'the Panda moves by its joints (remove it, or world = "free_camera")'
+            )
+        return
+    if scn.features == "rendered":
+        raise ConfigurationError(
+            f'{scn.name}: features = "rendered" needs the Panda\'s rendered wrist camera; the '
+            'free camera has ideal features only (features = "ideal")'
+        )
+    if faults is not None and faults.joint_velocity_limit is not None:
+        raise ConfigurationError(
+            f"{scn.name}: [faults] joint_velocity_limit is a fault of the Panda's joint drives; "
+            "the free camera has none"
+        )
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+
+def check_options(opts: RunOptions) -> int | None:
+    """Validate the options before anything is built; returns the step override."""
+    if not isinstance(opts, RunOptions):
+        raise ConfigurationError(f"options must be a RunOptions, got {opts!r}")
+    if opts.steps is not None and (not _is_int(opts.steps) or opts.steps < 1):
+        raise ConfigurationError(f"steps must be an integer ≥ 1, got {opts.steps!r}")
+    if not _is_int(opts.image_every) or opts.image_every < 1:
+        raise ConfigurationError(f"image_every must be an integer ≥ 1, got {opts.image_every!r}")
+    if not _is_int(opts.seed) or opts.seed < 0:
+        raise ConfigurationError(f"seed must be an integer ≥ 0, got {opts.seed!r}")
+    if opts.noise_px is not None:
+        check_noise(opts.noise_px)
+    if opts.out is not None and str(opts.out) == "":
+        raise ConfigurationError("out must name a folder, got an empty path")
+    return None if opts.steps is None else int(opts.steps)
+
+
+def estimated_intrinsics(scn: Scenario) -> Intrinsics:
+    """K̂: the scenario's camera intrinsics with fx, fy, cx, cy multiplied by its factors."""
+    fx, fy, cx, cy = scn.intrinsics_factors
+    return scn.camera.intrinsics.scaled(fx=fx, fy=fy, cx=cx, cy=cy)
+
+
+def rig_factory(scn: Scenario, seed: int) -> Callable[[], CameraRig]:
+    """A function that builds the scenario's camera rig (the MuJoCo world only for the Panda)."""
+    if scn.world == "free_camera":
+        from sim.free_camera import FreeCamera
+
+        points = scn.target.points_in(scn.T_world_target)
+        cam, period, integrator = scn.camera, scn.control_period, scn.integrator
+
+        def free_camera() -> CameraRig:
+            return FreeCamera(points, cam.intrinsics, cam.width, cam.height, period, integrator)
+
+        return free_camera
+    from sim.world import WorldConfig
+
+    config = WorldConfig(
+        target=scn.target,
+        T_world_target=scn.T_world_target,
+        camera=scn.camera,
+        control_period=scn.control_period,
+        seed=seed,
+    )
+    dls, faults = scn.dls, scn.faults
+    limit = None if faults is None else faults.joint_velocity_limit
+
+    def panda() -> CameraRig:
+        from sim.panda_rig import PandaRig, build_kinematics
+        from sim.world import World
+
+        return PandaRig(World(config), build_kinematics(), dls, joint_velocity_limit=limit)
+
+    return panda
+
+
+def build_rig(scn: Scenario, seed: int = 0) -> CameraRig:
+    """The camera rig the scenario names, built now."""
+    return rig_factory(scn, seed)()
+
+
+def build_sensor(width: int, height: int, rendered: bool, noise_px: float, faults):
+    """Rendered dots through OpenCV (a W×H image) or the exact projection, plus pixel noise σ
+    (px), behind the fault wrappers (controllers.sensors.with_faults)."""
+    if rendered:
+        from sim.dot_sensor import DotSensor
+        from sim.gl import require_rendering
+
+        require_rendering()  # a bad MUJOCO_GL is said before any work
+        return with_faults(with_noise(DotSensor(width, height), noise_px), faults)
+    return with_faults(with_noise(IdealSensor(), noise_px), faults)

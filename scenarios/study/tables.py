@@ -1,0 +1,127 @@
+"""The Markdown of a study's report: outcome counts, P(converged) per cell with its Wilson
+interval, the local prediction against the outcome, and the README's headline tables."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from scenarios.study.stats import Data, confusion, convergence_table, near_goal, rate, wilson
+
+
+def _pct(k: int, n: int) -> str:
+    if not n:
+        return "—"
+    lo, hi = wilson(k, n)
+    return f"{100 * k / n:.1f} % [{max(0.0, 100 * lo):.1f}, {min(100.0, 100 * hi):.1f}]"
+
+
+def md_counts(d: Data) -> str:
+    names = np.unique(d.cols["outcome"])
+    lines = ["| L̂ | runs | " + " | ".join(names) + " |", "|---|---:|" + "---:|" * len(names)]
+    for choice in d.levels("interaction"):
+        m = d.cols["interaction"] == choice
+        cells = [str(int((d.cols["outcome"][m] == o).sum())) for o in names]
+        lines.append(f"| {choice} | {int(m.sum())} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def md_convergence(d: Data) -> str:
+    rows = convergence_table(d)
+    choices = d.levels("interaction")
+    lines = ["| depth error | " + " | ".join(f"{c.upper()}: P(converged) [95 %]" for c in choices)
+             + " |", "|---:|" + "---|" * len(choices)]  # fmt: skip
+    for rho in d.levels("depth_error"):
+        cells = [next(_pct(q["k"], q["n"]) for q in rows if q["choice"] == c and q["rho"] == rho)
+                 for c in choices]  # fmt: skip
+        lines.append(f"| {rho:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def md_confusion(d: Data) -> str:
+    """Local prediction vs outcome for the near-goal runs, both error directions."""
+    lines = [
+        "| L̂ | predicted | runs | converged | iteration cap | local minimum | diverged | "
+        "features lost | other | predicted stable, did not converge | predicted unstable, "
+        "converged |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---|",
+    ]
+    for choice in d.levels("interaction"):
+        c = confusion(d, choice)
+        for pred in ("stable", "unstable"):
+            n = sum(v for (p, _), v in c.items() if p == pred)
+            if not n:
+                continue
+            kinds = ("converged", "iteration_cap", "local_minimum", "diverged", "features_lost")
+            get = [c.get((pred, o), 0) for o in kinds]
+            other = n - sum(get)
+            wrong_s = n - get[0] if pred == "stable" else None
+            wrong_u = get[0] if pred == "unstable" else None
+            lines.append(
+                f"| {choice} | {pred} | {n} | " + " | ".join(map(str, get)) + f" | {other} | "
+                + ("—" if wrong_s is None else f"{wrong_s} ({_pct(wrong_s, n)})") + " | "
+                + ("—" if wrong_u is None else f"{wrong_u} ({_pct(wrong_u, n)})") + " |"
+            )  # fmt: skip
+    return "\n".join(lines)
+
+
+def summary_md(d: Data, pngs: list[Path]) -> str:
+    parts = [f"# Study {d.label}", "", d.description, "", f"{d.n} runs.", "",
+             "## Outcomes", "", md_counts(d)]  # fmt: skip
+    if d.varies("depth_error"):
+        parts += ["", "## P(converged) vs depth error (near-goal start)", "", md_convergence(d)]
+    if near_goal(d).any():
+        parts += ["", "## Local prediction at s* vs outcome (near-goal runs)", "", md_confusion(d)]
+    parts += ["", "## Figures", ""] + [f"- `{p.name}`" for p in pngs]
+    return "\n".join(parts) + "\n"
+
+
+def headline(datas: list[Data]) -> str:
+    """The README's findings: per data set with a varying depth error, the largest ρ at which
+    P(converged) ≥ 50 % for each L̂, and the local test's two error rates near the goal."""
+    lines = ["| study | runs | L̂ | P(converged) at the smallest / largest error | largest "
+             "error level with P ≥ 50 % | predicted stable, not converged | predicted unstable, "
+             "converged |", "|---|---:|---|---|---:|---|---|"]  # fmt: skip
+    for d in datas:
+        if d.varies("roll_deg"):  # a basin study: its own table (headline_basins)
+            continue
+        rows = convergence_table(d) if d.varies("depth_error") else []
+        for choice in d.levels("interaction"):
+            r = [q for q in rows if q["choice"] == choice and q["n"]]
+            ok = [q["rho"] for q in r if q["p"] >= 0.5]
+            c = confusion(d, choice)
+            ns = sum(v for (p, _), v in c.items() if p == "stable")
+            nu = sum(v for (p, _), v in c.items() if p == "unstable")
+            ws, wu = ns - c.get(("stable", "converged"), 0), c.get(("unstable", "converged"), 0)
+            ends = (f"{_pct(r[0]['k'], r[0]['n'])} / {_pct(r[-1]['k'], r[-1]['n'])}" if r
+                    else _pct(*rate(d, d.cols["interaction"] == choice)[:2]))  # fmt: skip
+            lines.append(
+                f"| {d.label} | {int((d.cols['interaction'] == choice).sum())} | {choice} | {ends} "
+                f"| {max(ok) if ok else '—'} | {ws}/{ns} | {wu}/{nu} |"
+            )
+    return "\n".join(lines)
+
+
+def headline_basins(datas: list[Data]) -> str:
+    """For data sets over the start roll: the share of the start grid that converges per L̂
+    and depth error, and the median largest retreat (mm) at the desired distance."""
+    lines = ["| study | L̂ | depth error | starts | P(converged) over the start grid | median "
+             "retreat at roll 0° / 90° / 180° (mm) |", "|---|---|---:|---:|---|---|"]  # fmt: skip
+    for d in datas:
+        if not d.varies("roll_deg"):
+            continue
+        ratios = np.array(d.levels("distance_ratio"))
+        at = d.cols["distance_ratio"] == float(ratios[np.argmin(np.abs(ratios - 1.0))])
+        for choice in d.levels("interaction"):
+            for rho in d.levels("depth_error"):
+                m = (d.cols["interaction"] == choice) & (d.cols["depth_error"] == rho)
+                k, n = rate(d, m)[:2]
+                med = []
+                for roll in (0.0, 90.0, 180.0):
+                    r = d.cols["max_retreat_mm"][m & at & (d.cols["roll_deg"] == roll)]
+                    r = r[np.isfinite(r.astype(float))].astype(float)
+                    med.append(f"{np.median(r):.0f}" if len(r) else "—")
+                lines.append(f"| {d.label} | {choice} | {rho:g} | {n} | {_pct(k, n)} | "
+                             + " / ".join(med) + " |")  # fmt: skip
+    return "\n".join(lines) if len(lines) > 2 else ""

@@ -1,0 +1,160 @@
+"""The one front door: every scenario file in scenarios/cases/ runs completely through
+``scenarios/run.py`` with the outcome it declares; a section its world cannot honour is refused
+in one line; and a scenario is resolved once (the plan), so it does not travel down the loop.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from controllers.errors import ConfigurationError
+from scenarios.core.plan import RunOptions, make_plan
+from scenarios.core.run_files import main
+from scenarios.core.scenario_file import CASES_DIR, load_case, load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+CASES = sorted(p.stem for p in CASES_DIR.glob("*.toml"))
+#: cases whose outcome is also checked with rendered features and OpenCV in the loop (the
+#: paper cases and the rescues; the demos and planar cases run rendered in test_closed_loop)
+RENDERED = ("paper_unstable", "paper_stable", "rescue_offline", "rescue_planar", "rescue_refused")
+
+
+def run_file(name: str, out: Path, *extra: str) -> dict:
+    """One case through the front door (in-process), its JSON summary."""
+    assert main([str(CASES_DIR / f"{name}.toml"), "--no-record", "--out", str(out), *extra]) == 0
+    return json.loads((out / f"{name}.json").read_text())
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_every_case_file_runs_with_its_declared_outcome_ideal_features(name, tmp_path):
+    scn = load_case(name)
+    s = run_file(name, tmp_path, "--ideal-features")
+    assert s["scenario"] == name and s["iterations"] >= 0
+    assert (s["estimation"] is None) == (scn.estimation is None)
+    if scn.expected is None:  # no claim: it still ends with a verdict of the physics
+        assert s["outcome"] not in ("error", "law_undefined", "interrupted")
+    else:
+        assert s["outcome"] == scn.expected.value, s["reason"]
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("name", RENDERED)
+def test_paper_and_rescue_cases_keep_their_outcome_with_rendered_features(name, tmp_path):
+    scn = load_case(name)
+    s = run_file(name, tmp_path)
+    assert s["options"]["ideal_features"] is False
+    assert s["outcome"] == scn.expected.value, s["reason"]
+
+
+def test_the_rendered_online_rescue_is_reported_as_it_ends(tmp_path):
+    """rescue_online declares `converged`; with rendered dots its CURRENT-L̂ servo does not
+    settle within its budget (docs/estimation.md): the runner reports what the physics did,
+    and this test says so, so that a fix shows up here."""
+    s = run_file("rescue_online", tmp_path)
+    assert s["estimation"]["certified"]
+    assert s["outcome"] in ("converged", "iteration_cap"), s["reason"]
+
+
+UNHONOURED = {
+    "integrator on the Panda": (
+        'name = "x"\nworld = "panda"\nintegrator = "first_order"\n[target]\nkind = "paper"\n'
+        'case = "stable"\n[depth]\nmodel = "paper"\n',
+        "integrator",
+    ),
+    "rendered free camera": (
+        'name = "x"\nworld = "free_camera"\nfeatures = "rendered"\n[target]\nkind = "paper"\n'
+        'case = "stable"\n[depth]\nmodel = "paper"\n',
+        "features",
+    ),
+    "joint drive fault on the free camera": (
+        'name = "x"\nworld = "free_camera"\n[target]\nkind = "paper"\ncase = "stable"\n'
+        '[depth]\nmodel = "paper"\n[faults]\njoint_velocity_limit = 0.5\n',
+        "joint_velocity_limit",
+    ),
+}
+
+
+@pytest.mark.parametrize("what", sorted(UNHONOURED))
+def test_a_section_the_world_cannot_honour_is_refused_in_one_line(what, tmp_path):
+    text, key = UNHONOURED[what]
+    path = tmp_path / "x.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scenarios" / "run.py"), str(path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(err) == 1 and key in err[0], done.stderr
+    assert not out.exists()  # nothing was run
+
+
+def test_the_python_api_refuses_what_the_world_cannot_honour():
+    import dataclasses
+
+    scn = load_case("free_paper_stable")
+    with pytest.raises(ConfigurationError, match="features"):
+        make_plan(dataclasses.replace(scn, features="rendered"), RunOptions())
+    panda = load_case("paper_stable")
+    with pytest.raises(ConfigurationError, match="integrator"):
+        make_plan(dataclasses.replace(panda, integrator="first_order"), RunOptions())
+
+
+# --- a scenario is resolved once ------------------------------------------------------------------
+def scenario_trace(scn, opts: RunOptions) -> list[str]:
+    """The modules of every call that receives ``scn`` as an argument, in call order (a
+    profiler sees each call; ``self`` counts, so the scenario's own methods are stays too)."""
+    seen: list[str] = []
+
+    def profile(frame, event, arg):
+        if event != "call":
+            return
+        code = frame.f_code
+        names = code.co_varnames[: code.co_argcount + code.co_kwonlyargcount]
+        if any(frame.f_locals.get(n) is scn for n in names):
+            seen.append(frame.f_globals.get("__name__", "?"))
+
+    sys.setprofile(profile)
+    try:
+        from scenarios.core.runner import run
+
+        run(scn, opts)
+    finally:
+        sys.setprofile(None)
+    return seen
+
+
+def stays_and_climbs(modules: list[str]) -> tuple[list[str], int]:
+    """Consecutive calls in one module are one stay; a climb goes from the library
+    (controllers/, sim/) back up to scenarios/."""
+    stays = [m for i, m in enumerate(modules) if i == 0 or modules[i - 1] != m]
+    library = ("controllers", "sim")
+    climbs = sum(
+        1
+        for a, b in itertools.pairwise(stays)
+        if a.split(".")[0] in library and b.split(".")[0] == "scenarios"
+    )
+    return stays, climbs
+
+
+@pytest.mark.parametrize("name", ["paper_stable", "rescue_offline"])
+def test_a_scenario_goes_down_once_file_plan_loop(name, tmp_path):
+    scn = load_scenario(CASES_DIR / f"{name}.toml")
+    modules = scenario_trace(scn, RunOptions(out=tmp_path, steps=20, ideal_features=True))
+    stays, climbs = stays_and_climbs(modules)
+    assert len(stays) <= 30 and climbs <= 3, stays
+    # the loop, the rig, the sensor and the law never see the scenario: only the plan
+    assert not any(m.split(".")[0] in ("controllers", "sim") for m in modules), stays
+    assert set(modules) <= {
+        "scenarios.core.runner",
+        "scenarios.core.plan",
+        "scenarios.core.scenario",
+    }
