@@ -1,6 +1,6 @@
 """How a servo run ends: a named :class:`Outcome` decided by a pure, functional monitor.
 
-Shared by the free-flying camera (scenarios/free_camera.py) and the robot loop. A run is fed,
+Shared by the free-flying camera (sim/free_camera.py) and the robot loop. A run is fed,
 iteration by iteration, a :class:`MonitorSample`; :func:`update` folds it into an immutable
 :class:`MonitorState` which knows the ``outcome`` (``None`` while running) and the iteration at
 which it was decided. :func:`classify_series` does the same fold vectorized over recorded

@@ -89,7 +89,7 @@ def test_no_private_name_is_used_outside_its_file():
 
 def test_the_project_never_reaches_for_a_folder_beside_it():
     found = subprocess.run(
-        ["git", "grep", "-n", "-I", "../shared", "--", ".", ":!tests/test_house.py"],
+        ["git", "grep", "-n", "-I", "-F", "../" + "shared", "--", "."],
         cwd=ROOT,
         capture_output=True,
         text=True,

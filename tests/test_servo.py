@@ -362,3 +362,39 @@ def test_depth_sources_see_the_measured_motion_and_observers_their_state():
     T = [r.frame.T_world_cam for r in spy.records]
     np.testing.assert_allclose(seen[5], np.linalg.inv(T[4]) @ T[5], atol=1e-12)
     assert [r.depth.memo for r in spy.records[:3]] == [1, 2, 3]
+
+
+def test_the_setup_holds_the_one_depth_source_the_loop_updates():
+    """prepare() keeps the depth source in the setup and servo() updates that one (there is no
+    second depth argument that could disagree with it)."""
+
+    class Counting:
+        def __init__(self) -> None:
+            self.updates = 0
+
+        exact = as_depth_source(ExactDepth())
+
+        def initial(self, s_hat_star, z_star):
+            return self.exact.initial(s_hat_star, z_star)
+
+        def update(self, state, inp):
+            self.updates += 1
+            return self.exact.update(state, inp)
+
+        def describe(self) -> str:
+            return "counting exact depths"
+
+    r, source = rig(), Counting()
+    crit = OutcomeCriteria(max_iterations=25, max_translation=5.0)
+    setup = prepare(
+        r,
+        IdealSensor(),
+        source,
+        LawConfig("current", 1.0),
+        OutcomeRule(crit),
+        np.eye(4),
+        start(deg=(0, 0, 10)),
+    )
+    assert setup.depth is source and setup.depth_description == "counting exact depths"
+    res = servo(r, IdealSensor(), setup)
+    assert source.updates == res.iterations == 25

@@ -3,7 +3,7 @@
 The same scenario for both: 6 points on a plane 0.6 m in front of the desired camera,
 fx = fy = 554.3 px, 640×480, a start turned 30° about the optical axis and 5 cm back, CURRENT
 L̂ with the true current depths, gain 0.1 per iteration, 200 iterations. The peer runs in an
-isolated environment (it needs full OpenCV): ``scenarios/peers/mvtb.py``.
+isolated environment (it needs full OpenCV): ``scenarios/bench/peers/mvtb.py``.
 
 Ours runs with the pose update T·exp(v) (our default, exact for a constant twist) and with the
 peer's own first-order update trnorm(T·Δ(v)) (``integrator = "first_order"``): the second shows

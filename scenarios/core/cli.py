@@ -221,8 +221,10 @@ def run_scenarios(
     try:
         opts = options_from_args(args)
         plans = [make_plan(apply_overrides(s, args), opts) for s in scenarios]
-    except IBVSError as exc:
+    except ConfigurationError as exc:
         parser.error(str(exc))
+    except IBVSError as exc:  # e.g. RenderingUnavailableError: its name says what is missing
+        parser.error(f"{type(exc).__name__}: {exc}")
     handle_termination()
     recordings = []
     for plan in plans:

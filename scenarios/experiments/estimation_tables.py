@@ -3,7 +3,7 @@ coverage, the motion needed to certify, and the peer's depth estimator beside ou
 
 All runs are pure numpy on the free camera (exact known poses, Gaussian pixel noise σ on the
 measured points, seeded), except the peer, which runs in its isolated environment
-(scenarios/peers/mvtb.py). One command:
+(scenarios/bench/peers/mvtb.py). One command:
 
     uv run scenarios/experiment.py estimation [--layouts N] [--trials N] [--seeds N] [--no-peer]
         [--no-robot] [--readme]

@@ -108,13 +108,19 @@ def blueprint(world: str = "panda", eigenvalues=None, estimation: bool = False) 
     name explains the colours (x y z: blue orange purple, as in the figures). ``estimation``:
     the run has an estimation phase, two more plots (the depth estimates with their certified
     intervals and the truth; the certificate's margin against the worst bound) at the end of
-    the grid, which gets 5 columns (still two rows); otherwise the layout is unchanged."""
+    the grid, which gets 5 columns (still two rows), and the eigenvalue plot is not zoomed (it
+    shows the guess's prediction, then the certified one's); otherwise the layout is
+    unchanged."""
     plots = [
         series_view("log10 ‖s − s*‖ (px): total dark, points thin", "plots/feature_error_log10"),
         series_view(
-            "Re eig(Q) at s*, zoomed on 0 (red > 0: unstable)",
+            "Re eig(Q) at s*: the guess, then the certified ẑ* (red > 0: unstable)"
+            if estimation
+            else "Re eig(Q) at s*, zoomed on 0 (red > 0: unstable)",
             "plots/prediction",
-            axis=None if eigenvalues is None else eigen_range(eigenvalues),
+            # an estimation run shows two predictions (the guess's and the certified one's):
+            # the whole range, not the zoom on the first one's eigenvalue nearest 0
+            axis=None if eigenvalues is None or estimation else eigen_range(eigenvalues),
         ),
         series_view("camera position error t (mm)", "plots/pose_error/translation", True),
         series_view("camera rotation error θu (deg)", "plots/pose_error/rotation", True),

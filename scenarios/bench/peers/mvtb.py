@@ -4,7 +4,7 @@ The peer needs full opencv-python, which clashes with our opencv-python-headless
 in an isolated uv environment::
 
     uv run --isolated --no-project --with machinevision-toolbox-python==2.4.1 \\
-        python scenarios/peers/mvtb_ibvs.py  < request.json  > answer.json
+        python scenarios/bench/peers/mvtb_ibvs.py  < request.json  > answer.json
 
 The request and answer formats and the peer's conventions are in ``mvtb_ibvs.py``. The first
 call downloads the toolbox and its dependencies into uv's cache (a few hundred MB); later calls
