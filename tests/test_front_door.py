@@ -5,7 +5,6 @@ in one line; and a scenario is resolved once (the plan), so it does not travel d
 
 from __future__ import annotations
 
-import itertools
 import json
 import subprocess
 import sys
@@ -109,18 +108,40 @@ def test_the_python_api_refuses_what_the_world_cannot_honour():
 
 
 # --- a scenario is resolved once ------------------------------------------------------------------
-def scenario_trace(scn, opts: RunOptions) -> list[str]:
-    """The modules of every call that receives ``scn`` as an argument, in call order (a
-    profiler sees each call; ``self`` counts, so the scenario's own methods are stays too)."""
-    seen: list[str] = []
+PROJECT = ("controllers", "sim", "scenarios")
+LIBRARY = ("controllers", "sim")
+
+
+def scenario_trace(scn, opts: RunOptions) -> tuple[list[tuple[str, str]], list[str]]:
+    """Every call of the run that receives the scenario or one of its parts (the objects of its
+    fields: target, camera, depth, law, criteria, poses, …) as an argument (``self`` counts):
+    (callee module, caller module) of each, in call order, in the project's modules; and the
+    modules of the calls that receive the Scenario object itself."""
+    import dataclasses
+
+    parts = {id(scn)}
+    for f in dataclasses.fields(scn):
+        v = getattr(scn, f.name)
+        if v is not None and not isinstance(v, int | float | str | bool | tuple):
+            parts.add(id(v))
+    calls, whole = [], []
 
     def profile(frame, event, arg):
         if event != "call":
             return
         code = frame.f_code
-        names = code.co_varnames[: code.co_argcount + code.co_kwonlyargcount]
-        if any(frame.f_locals.get(n) is scn for n in names):
-            seen.append(frame.f_globals.get("__name__", "?"))
+        args = [
+            frame.f_locals.get(n)
+            for n in code.co_varnames[: code.co_argcount + code.co_kwonlyargcount]
+        ]
+        module = frame.f_globals.get("__name__", "?")
+        if module.split(".")[0] not in PROJECT:
+            return
+        if any(a is not None and id(a) in parts for a in args):
+            caller = frame.f_back.f_globals.get("__name__", "?") if frame.f_back else "?"
+            calls.append((module, caller))
+        if any(a is scn for a in args):
+            whole.append(module)
 
     sys.setprofile(profile)
     try:
@@ -129,32 +150,35 @@ def scenario_trace(scn, opts: RunOptions) -> list[str]:
         run(scn, opts)
     finally:
         sys.setprofile(None)
-    return seen
+    return calls, whole
 
 
-def stays_and_climbs(modules: list[str]) -> tuple[list[str], int]:
-    """Consecutive calls in one module are one stay; a climb goes from the library
-    (controllers/, sim/) back up to scenarios/."""
-    stays = [m for i, m in enumerate(modules) if i == 0 or modules[i - 1] != m]
-    library = ("controllers", "sim")
+def stays_and_climbs(calls: list[tuple[str, str]]) -> tuple[list[str], int]:
+    """Consecutive calls in one module are one stay; a climb is a call into scenarios/ made
+    from the library (controllers/, sim/): a callback back up."""
+    mods = [m for m, _ in calls]
+    stays = [m for i, m in enumerate(mods) if i == 0 or mods[i - 1] != m]
     climbs = sum(
         1
-        for a, b in itertools.pairwise(stays)
-        if a.split(".")[0] in library and b.split(".")[0] == "scenarios"
+        for i, (m, c) in enumerate(calls)
+        if m.split(".")[0] == "scenarios"
+        and c.split(".")[0] in LIBRARY
+        and (i == 0 or calls[i - 1][0] != m)
     )
     return stays, climbs
 
 
-@pytest.mark.parametrize("name", ["paper_stable", "rescue_offline"])
+@pytest.mark.parametrize("name", ["paper_stable", "free_paper_unstable"])
 def test_a_scenario_goes_down_once_file_plan_loop(name, tmp_path):
+    """Traced through one period of the loop (every further period repeats its stays): at most
+    30 stays and 3 climbs back up; the Scenario itself stops at the plan."""
     scn = load_scenario(CASES_DIR / f"{name}.toml")
-    modules = scenario_trace(scn, RunOptions(out=tmp_path, steps=20, ideal_features=True))
-    stays, climbs = stays_and_climbs(modules)
-    assert len(stays) <= 30 and climbs <= 3, stays
-    # the loop, the rig, the sensor and the law never see the scenario: only the plan
-    assert not any(m.split(".")[0] in ("controllers", "sim") for m in modules), stays
-    assert set(modules) <= {
-        "scenarios.core.runner",
-        "scenarios.core.plan",
-        "scenarios.core.scenario",
-    }
+    calls, whole = scenario_trace(scn, RunOptions(out=tmp_path, steps=1, ideal_features=True))
+    stays, climbs = stays_and_climbs(calls)
+    assert len(stays) <= 30 and climbs <= 3, (len(stays), climbs, stays)
+    assert set(whole) <= {"scenarios.core.runner", "scenarios.core.plan", "scenarios.core.scenario"}
+    # after the plan, nothing climbs back to the plan or the scenario
+    last_plan = max(
+        i for i, m in enumerate(stays) if m in ("scenarios.core.plan", "scenarios.core.scenario")
+    )
+    assert all(not m.startswith("scenarios.core.") for m in stays[last_plan + 1 :]), stays
