@@ -32,6 +32,10 @@ from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMi
 from controllers.ibvs import InteractionChoice
 from controllers.interaction import (
     as_depths,
+    as_integer,
+    as_integers,
+    as_real,
+    as_real_number,
     interaction_matrix,
     interaction_matrix_unchecked,
     pseudo_inverse,
@@ -71,9 +75,9 @@ class BatchResult:
 
 
 def _batched(points, z_hat_star, T0, depth_ratio, seeds):
-    X = np.asarray(points, dtype=float)
-    zh = np.asarray(z_hat_star, dtype=float)
-    T = np.asarray(T0, dtype=float)
+    X = as_real(points, "points")
+    zh = as_real(z_hat_star, "z_hat_star")
+    T = as_real(T0, "T0")
     X = X[None] if X.ndim == 2 else X
     zh = zh[None] if zh.ndim == 1 else zh
     T = T[None] if T.ndim == 2 else T
@@ -84,11 +88,11 @@ def _batched(points, z_hat_star, T0, depth_ratio, seeds):
     n = X.shape[1]
     sizes = [X.shape[0], zh.shape[0], T.shape[0]]
     if depth_ratio is not None:
-        depth_ratio = np.asarray(depth_ratio, dtype=float)
+        depth_ratio = as_real(depth_ratio, "depth_ratio")
         depth_ratio = depth_ratio[None] if depth_ratio.ndim == 1 else depth_ratio
         sizes.append(depth_ratio.shape[0])
     if seeds is not None:
-        seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+        seeds = as_integers(seeds, "seeds", 0).reshape(-1)
         sizes.append(len(seeds))
     B = max(sizes)
     if any(s not in (1, B) for s in sizes):
@@ -99,8 +103,6 @@ def _batched(points, z_hat_star, T0, depth_ratio, seeds):
     if depth_ratio is not None:
         depth_ratio = np.broadcast_to(as_depths(depth_ratio, n, "depth_ratio"), (B, n)).copy()
     if seeds is not None:
-        if np.any(seeds < 0):
-            raise InvalidInputError("seeds must be ≥ 0")
         seeds = np.broadcast_to(seeds, (B,)).copy()
     if np.any(X[..., 2] <= 0):
         raise NonPositiveDepthError("every point must be in front of the desired camera")
@@ -185,12 +187,19 @@ def servo_batch(
     """B servos at once (see the module docstring): points (B, n, 3) or (n, 3) in the desired
     camera frame, ẑ* (B, n) or (n,), T0 (B, 4, 4) or (4, 4) (broadcast to the largest B)."""
     choice = InteractionChoice.parse(choice)
+    lam, dt = as_real_number(lam, "gain λ"), as_real_number(dt, "period Δt")
     if not (np.isfinite(lam) and lam > 0 and np.isfinite(dt) and dt > 0):
         raise InvalidInputError(f"λ and Δt must be finite and > 0, got {lam}, {dt}")
+    noise_px = as_real_number(noise_px, "pixel noise σ")
     if not (np.isfinite(noise_px) and noise_px >= 0):
         raise InvalidInputError(f"pixel noise σ must be finite and ≥ 0, got {noise_px}")
-    if int(check_every) < 1:
-        raise InvalidInputError(f"check_every must be ≥ 1, got {check_every}")
+    check_every = as_integer(check_every, "check_every", 1)
+    width, height = as_integer(width, "image width", 1), as_integer(height, "image height", 1)
+    for name, k in (("intrinsics", intrinsics), ("intrinsics_hat", intrinsics_hat)):
+        if not isinstance(k, Intrinsics) and not (name == "intrinsics_hat" and k is None):
+            raise InvalidInputError(f"{name} must be a controllers.camera.Intrinsics, got {k!r}")
+    if not isinstance(criteria, OutcomeCriteria):
+        raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {criteria!r}")
     if noise_px > 0 and seeds is None:
         raise InvalidInputError("pixel noise needs per-run seeds")
     X, zh, T, ratio, seeds = _batched(points, z_hat_star, T0, depth_ratio, seeds)

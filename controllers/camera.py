@@ -17,13 +17,12 @@ centres at integer coordinates, hence the −1: W/2 would be a half-pixel error)
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
 from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
-from controllers.interaction import as_real, as_real_number
+from controllers.interaction import as_integer, as_real, as_real_number, check_scale
 
 #: Rotation of the optical frame (x right, y down, z forward) in the MuJoCo camera frame
 #: (x right, y up, looking along −z). It is its own inverse.
@@ -56,9 +55,7 @@ class Intrinsics:
         fovy_deg = as_real_number(fovy_deg, "fovy")
         if not (0.0 < fovy_deg < 180.0):
             raise InvalidInputError(f"fovy must be in (0, 180) degrees, got {fovy_deg}")
-        for key, v in (("width", width), ("height", height)):
-            if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-                raise InvalidInputError(f"image {key} must be an integer (px), got {v!r}")
+        width, height = as_integer(width, "image width (px)"), as_integer(height, "image height")
         if width <= 0 or height <= 0:
             raise InvalidInputError(f"image size must be positive, got {width}x{height}")
         f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2.0)
@@ -77,9 +74,21 @@ class Intrinsics:
     def scaled(
         self, fx: float = 1.0, fy: float = 1.0, cx: float = 1.0, cy: float = 1.0
     ) -> Intrinsics:
-        """An estimate K̂ with each parameter multiplied by a factor (e.g. 1.1 for +10 %)."""
+        """An estimate K̂ with each parameter multiplied by a factor (e.g. 1.1 for +10 %): real,
+        finite, > 0 and within :data:`controllers.interaction.MAGNITUDE_RANGE` (a factor of
+        1e300 is a unit mistake: IllConditionedError)."""
+        f = {}
+        for key, v in (("fx", fx), ("fy", fy), ("cx", cx), ("cy", cy)):
+            f[key] = as_real_number(v, f"intrinsics factor {key}")
+            if not (math.isfinite(f[key]) and f[key] > 0):
+                raise InvalidInputError(f"intrinsics factor {key} must be finite and > 0, got {v}")
+            check_scale(f[key], f"intrinsics factor {key}")
         return Intrinsics(
-            fx=self.fx * fx, fy=self.fy * fy, cx=self.cx * cx, cy=self.cy * cy, skew=self.skew
+            fx=self.fx * f["fx"],
+            fy=self.fy * f["fy"],
+            cx=self.cx * f["cx"],
+            cy=self.cy * f["cy"],
+            skew=self.skew,
         )
 
 
@@ -133,6 +142,7 @@ def normalizing_map(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def apply_normalizing_map(p: np.ndarray, Ab: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """m = p A + b (see :func:`normalizing_map`), elementwise over any leading axes."""
     A, b = Ab
+    p = as_real(p, "pixels")
     m = p * A[[0, 1], [0, 1]] + b
     if A[1, 0] != 0.0:
         m[..., 0] += A[1, 0] * p[..., 1]
@@ -168,8 +178,8 @@ def project(points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Points with Z ≤ 0 give non-finite or meaningless coordinates; the caller checks Z.
     """
-    X = np.asarray(points_cam, dtype=float)
-    if X.shape[-1] != 3:
+    X = as_real(points_cam, "points_cam")
+    if X.ndim < 1 or X.shape[-1] != 3:
         raise ShapeMismatchError(f"points must have shape (..., 3), got {X.shape}")
     Z = X[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -184,8 +194,11 @@ def project_to_pixels(points_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray
     leading axes. Points with Z ≤ 0 give meaningless pixels: :func:`in_image` rejects them.
     """
     m, Z = project(points_cam)
+    K = as_real(K, "K")
+    if K.shape != (3, 3):
+        raise ShapeMismatchError(f"K must be 3×3, got shape {K.shape}")
     with np.errstate(invalid="ignore", over="ignore"):
-        return _apply_K(m, np.asarray(K, dtype=float)), Z
+        return _apply_K(m, K), Z
 
 
 def in_image(
@@ -199,10 +212,14 @@ def in_image(
     drawn dots (a dot cut by the border is not seen). Vectorized: pixels (..., n, 2), depths
     (..., n) → (..., n) bool; NaN pixels are not visible.
     """
-    p = np.asarray(pixels, dtype=float)
+    p = as_real(pixels, "pixels")
+    if p.ndim < 1 or p.shape[-1] != 2:
+        raise ShapeMismatchError(f"pixels must have shape (..., 2), got {p.shape}")
+    width, height = as_integer(width, "image width"), as_integer(height, "image height")
+    margin = as_real(margin, "margin")
     u, v = p[..., 0], p[..., 1]
     return (
-        (np.asarray(depths) > 0)
+        (as_real(depths, "depths") > 0)
         & (u >= margin)
         & (u <= width - 1 - margin)
         & (v >= margin)

@@ -14,14 +14,20 @@ at s = s* (ẑ* for Q = −L̂⁺L).
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from controllers.errors import InvalidInputError, NonPositiveDepthError, ShapeMismatchError
-from controllers.interaction import as_depths, as_points, as_real_number
+from controllers.interaction import (
+    as_depths,
+    as_integer,
+    as_points,
+    as_real,
+    as_real_number,
+    check_scale,
+)
 
 
 @runtime_checkable
@@ -34,12 +40,9 @@ class DepthDistribution(Protocol):
 
 
 def check_seed(seed, name: str = "seed") -> int:
-    """A seed of numpy's generators: an integer ≥ 0 (numpy's own error otherwise)."""
-    if isinstance(seed, bool | np.bool_) or not isinstance(seed, numbers.Integral):
-        raise InvalidInputError(f"{name} must be an integer ≥ 0, got {seed!r}")
-    if seed < 0:
-        raise InvalidInputError(f"{name} must be ≥ 0, got {seed}")
-    return int(seed)
+    """A seed of numpy's generators: an integer ≥ 0 (:func:`controllers.interaction.
+    as_integer`; never numpy's own error)."""
+    return as_integer(seed, name, 0)
 
 
 def _checked(s: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -68,6 +71,7 @@ class ConstantDepth:
         object.__setattr__(self, "value", as_real_number(self.value, "constant depth"))
         if not (math.isfinite(self.value) and self.value > 0):
             raise NonPositiveDepthError(f"constant depth must be finite and > 0, got {self.value}")
+        check_scale(self.value, "constant depth", " m")
 
     def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
         s = as_points(s)
@@ -99,6 +103,7 @@ class ScaledDepth:
         object.__setattr__(self, "scale", as_real_number(self.scale, "depth scale"))
         if not (math.isfinite(self.scale) and self.scale > 0):
             raise InvalidInputError(f"depth scale must be finite and > 0, got {self.scale}")
+        check_scale(self.scale, "depth scale")
 
     def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
         return self.scale * _checked(s, z)[1]
@@ -109,7 +114,7 @@ class ScaledDepth:
 
 def plane_normal(theta: np.ndarray | float, phi: np.ndarray | float) -> np.ndarray:
     """n(θ, φ) = (cos θ sin φ, sin θ sin φ, cos φ) (section IV-A), shape (..., 3)."""
-    theta, phi = np.asarray(theta, dtype=float), np.asarray(phi, dtype=float)
+    theta, phi = as_real(theta, "plane angle θ"), as_real(phi, "plane angle φ")
     return np.stack(
         [np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi) + 0 * theta],
         axis=-1,
@@ -122,9 +127,12 @@ def planar_depths(s: np.ndarray, normal: np.ndarray, distance: float) -> np.ndar
     Returns the raw values, possibly ≤ 0 (a plane that would put a point behind the camera);
     callers decide (the maps mark such normals "discarded").
     """
-    s = np.asarray(s, dtype=float)
+    s = as_points(s, "s", min_points=1)
     m = np.concatenate([s, np.ones((*s.shape[:-1], 1))], axis=-1)  # (n, 3)
-    normal = np.asarray(normal, dtype=float)
+    normal = as_real(normal, "plane normal")
+    if normal.ndim < 1 or normal.shape[-1] != 3:
+        raise ShapeMismatchError(f"plane normal must be (..., 3), got {normal.shape}")
+    distance = as_real(distance, "plane distance")
     with np.errstate(divide="ignore"):
         return distance / (normal @ m.T)
 
@@ -146,6 +154,7 @@ class PlanarDepth:
             )
         if not (math.isfinite(self.distance) and self.distance > 0):
             raise InvalidInputError(f"plane distance d̂ must be finite and > 0, got {self.distance}")
+        check_scale(self.distance, "plane distance d̂", " m")
 
     @property
     def normal(self) -> np.ndarray:
@@ -183,12 +192,12 @@ class PerturbedDepth:
         object.__setattr__(self, "errors", errors)
         if any(not math.isfinite(e) or e <= -1.0 for e in self.errors):
             raise InvalidInputError(f"per-point errors must be finite and > −1, got {self.errors}")
+        check_scale(1.0 + np.asarray(self.errors), "per-point depth factor 1 + ε")
 
     @classmethod
     def draw(cls, n: int, bound: float, seed: int) -> PerturbedDepth:
         """ε_i uniform in [−bound, bound], from ``np.random.default_rng(seed)``."""
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise InvalidInputError(f"number of points n must be an integer ≥ 1, got {n!r}")
+        n = as_integer(n, "number of points n", 1)
         seed = check_seed(seed)
         bound = as_real_number(bound, "perturbation bound") + 0.0  # −0.0 is 0
         if not (0.0 <= bound < 1.0):
@@ -220,7 +229,9 @@ class ExplicitDepth:
         values = tuple(as_real_number(v, "explicit depth") for v in self.values)
         if not values:
             raise InvalidInputError("explicit depths: at least one point is needed")
-        as_depths(np.asarray(values), len(values), "explicit depths")
+        check_scale(
+            as_depths(np.asarray(values), len(values), "explicit depths"), "explicit depth", " m"
+        )
         object.__setattr__(self, "values", values)
 
     def assumed_depths(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -298,8 +309,13 @@ class CallableSource:
     name: str = ""
 
     def _call(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
-        zh = np.asarray(self.fn(s, z), dtype=float)
-        return as_depths(np.broadcast_to(zh, z.shape), z.shape[-1], f"ẑ from {self.describe()}")
+        name = f"ẑ from {self.describe()}"
+        zh = as_real(self.fn(s, z), name)
+        if zh.shape not in ((), (1,), z.shape):
+            raise ShapeMismatchError(f"{name} has shape {zh.shape}, expected {z.shape} (or one ẑ)")
+        zh = as_depths(np.broadcast_to(zh, z.shape), z.shape[-1], name)
+        check_scale(zh, name, " m")
+        return zh
 
     def initial(self, s_hat_star: np.ndarray, z_star: np.ndarray) -> DepthState:
         return DepthState(self._call(s_hat_star, z_star))

@@ -13,7 +13,8 @@ Bad *input* raises one of these with a specific message. A *run* that goes wrong
     │   └── IllConditionedError        an answer double precision cannot give (units, extremes)
     ├── ConfigurationError (also a ValueError)   unknown scenario option, bad parameter
     │   └── IKConvergenceError          inverse kinematics could not reach a pose
-    └── RenderingUnavailableError      no headless OpenGL platform
+    ├── RenderingUnavailableError      no headless OpenGL platform
+    └── RecordingError                 a recording sink (file, viewer) failed or timed out
 """
 
 from __future__ import annotations
@@ -71,3 +72,11 @@ class IKConvergenceError(ConfigurationError):
 
 class RenderingUnavailableError(IBVSError, RuntimeError):
     """No headless OpenGL platform could be initialised."""
+
+
+class RecordingError(IBVSError):
+    """A sink of a Rerun recording failed or did not answer in time: the .rrd file could not be
+    written (a full disk, a file-writer that stopped), no viewer answered at the ``--connect``
+    URL, the ``--serve`` viewer server did not start. The message names the sink as the command
+    line did (``--connect rerun+http://127.0.0.1:9876/proxy: no viewer answered within 5 s``).
+    Raised by the recorder's close after every other sink was closed (the .rrd file first)."""

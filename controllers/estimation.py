@@ -44,16 +44,25 @@ import numpy as np
 
 from controllers.arrays import readonly
 from controllers.depth import DepthInput, DepthState
-from controllers.errors import InvalidInputError, ShapeMismatchError
+from controllers.errors import (
+    DegenerateLayoutError,
+    InvalidInputError,
+    NonFiniteError,
+    ShapeMismatchError,
+)
 from controllers.interaction import (
     B_matrix,
     C_matrix,
     as_depths,
+    as_integer,
     as_points,
+    as_real,
+    as_real_number,
+    check_scale,
     interaction_matrix,
     least_squares,
 )
-from controllers.lie import invert, se3_exp, transform_points
+from controllers.lie import as_transform, invert, se3_exp, transform_points
 from controllers.margin import certified_margin
 
 #: family-wise miss probability of the per-point bounds (Bonferroni over the points)
@@ -62,9 +71,19 @@ ALPHA = 1e-3
 BOUND_FLOOR = 1e-9
 
 
+def check_alpha(alpha, name: str = "alpha") -> float:
+    """A miss probability: a real number in the open interval (0, 1)."""
+    a = as_real_number(alpha, name)
+    if not 0.0 < a < 1.0:
+        raise InvalidInputError(f"{name} must be a probability in (0, 1), got {alpha!r}")
+    return a
+
+
 def chi2_upper_factor(dof: int, alpha: float = ALPHA) -> float:
     """sqrt(ν / χ²_ν(α)): σ̂ times this is a one-sided (1 − α) upper limit of σ (Wilson–Hilferty
-    approximation of the χ² quantile; stdlib only)."""
+    approximation of the χ² quantile; stdlib only). ν = 0 degrees of freedom: no limit (inf)."""
+    dof = as_integer(dof, "degrees of freedom dof", 0)
+    alpha = check_alpha(alpha)
     if dof < 1:
         return math.inf
     zq = NormalDist().inv_cdf(alpha)
@@ -75,12 +94,19 @@ def chi2_upper_factor(dof: int, alpha: float = ALPHA) -> float:
 
 def bound_factor(n: int, alpha: float = ALPHA) -> float:
     """k: two-sided normal quantile at 1 − α/n (each of n points misses with ≤ α/n)."""
-    return NormalDist().inv_cdf(1.0 - alpha / (2.0 * n))
+    n = as_integer(n, "number of points n", 1)
+    return NormalDist().inv_cdf(1.0 - check_alpha(alpha) / (2.0 * n))
 
 
 def ratio_bound(rel_sd: np.ndarray, n: int, alpha: float = ALPHA) -> np.ndarray:
-    """b = kσ(1 + kσ): a bound on |ẑ/z − 1| from the relative standard deviation σ of ẑ."""
-    e = bound_factor(n, alpha) * np.asarray(rel_sd, dtype=float)
+    """b = kσ(1 + kσ): a bound on |ẑ/z − 1| from the relative standard deviation σ ≥ 0 of ẑ
+    (σ = inf: no bound, b = inf; NaN is refused, never passed on as a bound)."""
+    sd = as_real(rel_sd, "relative standard deviation rel_sd")
+    if np.any(np.isnan(sd)):
+        raise NonFiniteError("relative standard deviation rel_sd holds NaN: no bound")
+    if np.any(sd < 0):
+        raise InvalidInputError(f"relative standard deviation rel_sd must be ≥ 0, got {sd}")
+    e = bound_factor(n, alpha) * sd
     return e * (1.0 + e) + BOUND_FLOOR
 
 
@@ -108,18 +134,20 @@ class ExplorationPlan:
     image_margin_px: float = 25.0
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
+        if not isinstance(self.method, str) or self.method not in METHODS:
             raise InvalidInputError(
                 f"estimation method must be one of {METHODS}, got {self.method!r}"
             )
         for key in ("max_motion_m", "speed_m_s", "alpha", "image_margin_px"):
-            v = getattr(self, key)
+            v = as_real_number(getattr(self, key), f"estimation {key}")
             if not (math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"estimation {key} must be finite and > 0, got {v}")
-        if not self.alpha < 1:
-            raise InvalidInputError(f"estimation alpha must be < 1, got {self.alpha}")
-        if self.check_every < 1 or self.min_views < 2:
-            raise InvalidInputError("estimation check_every must be ≥ 1 and min_views ≥ 2")
+            object.__setattr__(self, key, v)
+        object.__setattr__(self, "alpha", check_alpha(self.alpha, "estimation alpha"))
+        object.__setattr__(
+            self, "check_every", as_integer(self.check_every, "estimation check_every", 1)
+        )
+        object.__setattr__(self, "min_views", as_integer(self.min_views, "estimation min_views", 2))
 
 
 # --- the data of an exploration -------------------------------------------------------------
@@ -135,8 +163,8 @@ class Exploration:
     focal_px: float
 
     def __post_init__(self) -> None:
-        T = np.asarray(self.T_world_cam, dtype=float)
-        m = np.asarray(self.m, dtype=float)
+        T = as_real(self.T_world_cam, "T_world_cam")
+        m = as_real(self.m, "m")
         if T.ndim != 3 or T.shape[1:] != (4, 4) or m.ndim != 3 or m.shape[0] != T.shape[0]:
             raise ShapeMismatchError(
                 f"an exploration needs K poses (K, 4, 4) and K measurements (K, n, 2); got "
@@ -144,11 +172,17 @@ class Exploration:
             )
         if T.shape[0] < 2:
             raise InvalidInputError(f"triangulation needs ≥ 2 views, got {T.shape[0]}")
+        for k, T_k in enumerate(T):
+            as_transform(T_k, f"T_world_cam[{k}]")  # rigid, finite
         s = as_points(self.s_star, "s_star")
         if not np.all(np.isfinite(m)) or m.shape[1:] != s.shape:
             raise InvalidInputError("every point must be measured (finite) in every view")
+        f = as_real_number(self.focal_px, "focal_px")
+        if not (math.isfinite(f) and f > 0):
+            raise InvalidInputError(f"focal_px must be a finite focal length > 0 px, got {f}")
         for key, val in (("T_world_cam", T), ("m", m), ("s_star", s)):
             object.__setattr__(self, key, readonly(val))
+        object.__setattr__(self, "focal_px", f)
 
     @property
     def views(self) -> int:
@@ -173,6 +207,12 @@ class Triangulation:
     dof: int
 
 
+def _exploration(exp) -> Exploration:
+    if not isinstance(exp, Exploration):
+        raise InvalidInputError(f"an Exploration is needed, got {type(exp).__name__}")
+    return exp
+
+
 def _reproject(X: np.ndarray, T: np.ndarray):
     """(m (K, n, 2), P (K, n, 3)) of world points X (n, 3) in cameras T (K, 4, 4)."""
     R, c = T[:, :3, :3], T[:, :3, 3]
@@ -181,29 +221,39 @@ def _reproject(X: np.ndarray, T: np.ndarray):
 
 
 def triangulate(exp: Exploration, iterations: int = 8, alpha: float = ALPHA) -> Triangulation:
-    """Each point from its K views and the known poses (module docstring, step 1)."""
+    """Each point from its K views and the known poses (module docstring, step 1). Views
+    without the parallax to intersect the rays are a DegenerateLayoutError."""
+    exp = _exploration(exp)
+    iterations = as_integer(iterations, "iterations", 0)
+    alpha = check_alpha(alpha)
     T, m = exp.T_world_cam, exp.m
     K, n = m.shape[:2]
     R, c = T[:, :3, :3], T[:, :3, 3]
     d = np.einsum("kij,knj->kni", R, np.concatenate([m, np.ones((K, n, 1))], axis=-1))
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     proj = np.eye(3) - d[..., :, None] * d[..., None, :]  # (K, n, 3, 3)
-    X = np.linalg.solve(proj.sum(0), np.einsum("knij,kj->ni", proj, c)[..., None])[..., 0]
-    for _ in range(iterations):
+    try:
+        X = np.linalg.solve(proj.sum(0), np.einsum("knij,kj->ni", proj, c)[..., None])[..., 0]
+        for _ in range(iterations):
+            mh, P = _reproject(X, T)
+            J = _projection_jacobian(P, R)  # (K, n, 2, 3)
+            r = (m - mh).reshape(K, n, 2)
+            H = np.einsum("knai,knaj->nij", J, J)
+            g = np.einsum("knai,kna->ni", J, r)
+            X = X + np.linalg.solve(H, g[..., None])[..., 0]
         mh, P = _reproject(X, T)
-        J = _projection_jacobian(P, R)  # (K, n, 2, 3)
-        r = (m - mh).reshape(K, n, 2)
-        H = np.einsum("knai,knaj->nij", J, J)
-        g = np.einsum("knai,kna->ni", J, r)
-        X = X + np.linalg.solve(H, g[..., None])[..., 0]
-    mh, P = _reproject(X, T)
-    J = _projection_jacobian(P, R)
-    H = np.einsum("knai,knaj->nij", J, J)
+        J = _projection_jacobian(P, R)
+        H_inv = np.linalg.inv(np.einsum("knai,knaj->nij", J, J))
+    except np.linalg.LinAlgError:
+        raise DegenerateLayoutError(
+            f"the {K} views do not triangulate the points (no parallax: baseline "
+            f"{exp.baseline_m:.3g} m)"
+        ) from None
     dof = 2 * n * K - 3 * n
     rss = float(np.sum((m - mh) ** 2))
     sigma_raw = math.sqrt(rss / dof) if dof > 0 else math.inf
     sigma = sigma_raw * chi2_upper_factor(dof, alpha)
-    cov = sigma**2 * np.linalg.inv(H)
+    cov = sigma**2 * H_inv
     return Triangulation(readonly(X), readonly(cov), sigma, sigma_raw * exp.focal_px, dof)
 
 
@@ -221,9 +271,21 @@ def _projection_jacobian(P: np.ndarray, R: np.ndarray) -> np.ndarray:
 # --- ẑ* by PnP of s* ----------------------------------------------------------------------
 def pnp(s_star, X_world, T_init, iterations: int = 30, tol: float = 1e-13) -> np.ndarray:
     """T_world_cam whose projection of X_world is s* (Gauss–Newton: ξ = −L⁺(s − s*), the
-    interaction matrix at the true depths of the current guess as Jacobian; T ← T exp(ξ))."""
+    interaction matrix at the true depths of the current guess as Jacobian; T ← T exp(ξ)),
+    from a rigid ``T_init`` (4×4), at most ``iterations`` (≥ 0) steps, until ‖ξ‖ < ``tol``."""
     s_star = as_points(s_star, "s_star")
-    T = np.array(T_init, dtype=float)
+    if s_star.ndim != 2:
+        raise ShapeMismatchError(f"s_star must be one layout (n, 2), got {s_star.shape}")
+    X_world = as_real(X_world, "X_world")
+    if X_world.shape != (s_star.shape[0], 3) or not np.all(np.isfinite(X_world)):
+        raise ShapeMismatchError(
+            f"X_world must be {s_star.shape[0]} finite points (n, 3), got {X_world.shape}"
+        )
+    T = as_transform(T_init, "T_init")
+    iterations = as_integer(iterations, "iterations", 0)
+    tol = as_real_number(tol, "tol")
+    if not tol > 0:
+        raise InvalidInputError(f"tol must be > 0, got {tol}")
     target = s_star.ravel()
     for _ in range(iterations):
         P = transform_points(invert(T), X_world)
@@ -261,7 +323,11 @@ class DepthEstimate:
 
 
 def estimate_desired_depths(exp: Exploration, alpha: float = ALPHA, h: float = 1e-6):
-    """Triangulate, PnP s*, propagate the bounds (module docstring, steps 1–3)."""
+    """Triangulate, PnP s*, propagate the bounds (module docstring, steps 1–3); ``h`` (m) the
+    step of the central differences."""
+    h = as_real_number(h, "h")
+    if not (math.isfinite(h) and h > 0):
+        raise InvalidInputError(f"the difference step h must be finite and > 0 m, got {h}")
     tri = triangulate(exp, alpha=alpha)
     z_hat, T_star = desired_depths(exp.s_star, tri.X, exp.T_world_cam[0])
     n = len(z_hat)
@@ -317,13 +383,23 @@ class Certificate:
         }
 
 
+def as_bounds(bounds, shape: tuple) -> np.ndarray:
+    """Per-point bounds on |ẑ_i/z_i − 1| of ``shape``: real, ≥ 0 (inf: no bound), never NaN."""
+    b = as_real(bounds, "bounds")
+    if b.shape != shape:
+        raise ShapeMismatchError(f"{b.shape} bounds for {shape} depths")
+    if np.any(np.isnan(b)):
+        raise NonFiniteError("bounds hold NaN: no certificate")
+    if np.any(b < 0):
+        raise InvalidInputError(f"bounds on |ẑ/z − 1| must be ≥ 0, got {b}")
+    return b
+
+
 def certify(s_star, z_hat, bounds) -> Certificate:
     """The certificate of ẑ with per-point bounds at s* (module docstring)."""
     s = as_points(s_star, "s_star")
     z_hat = as_depths(z_hat, s.shape[0], "z_hat")
-    b = np.asarray(bounds, dtype=float)
-    if b.shape != z_hat.shape:
-        raise ShapeMismatchError(f"{b.shape} bounds for {z_hat.shape} depths")
+    b = as_bounds(bounds, z_hat.shape)
     lower, paper = certified_margin(s, z_hat)
     return Certificate(readonly(z_hat), readonly(b), lower, paper)
 
@@ -337,6 +413,12 @@ class CarriedDepths:
 
     points_star: tuple
 
+    def __post_init__(self) -> None:
+        X = as_real(self.points_star, "carried points_star")
+        if X.ndim != 2 or X.shape[1] != 3 or not np.all(np.isfinite(X)):
+            raise ShapeMismatchError(f"carried points must be finite (n, 3), got {X.shape}")
+        object.__setattr__(self, "points_star", tuple(map(tuple, X.tolist())))
+
     @classmethod
     def from_estimate(cls, est: DepthEstimate) -> CarriedDepths:
         X = transform_points(invert(est.T_world_cam_star), est.X_world)
@@ -347,7 +429,8 @@ class CarriedDepths:
         return DepthState(X[:, 2].copy(), np.eye(4))
 
     def update(self, state: DepthState, inp: DepthInput) -> DepthState:
-        T = state.memo @ se3_exp(inp.dt * np.asarray(inp.twist, dtype=float))
+        dt = as_real_number(inp.dt, "Δt")
+        T = state.memo @ se3_exp(dt * as_real(inp.twist, "twist"))
         Z = transform_points(invert(T), np.array(self.points_star))[:, 2]
         return DepthState(np.maximum(Z, 1e-6), T)
 
@@ -387,21 +470,27 @@ class InverseDepthFilter:
     alpha: float = ALPHA
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.prior_depth_m) and self.prior_depth_m > 0):
-            raise InvalidInputError(f"prior depth must be > 0 m, got {self.prior_depth_m}")
-        if not self.prior_rel_sd > 0 or self.certify_every < 1:
-            raise InvalidInputError("prior_rel_sd must be > 0 and certify_every ≥ 1")
+        for key in ("prior_depth_m", "prior_rel_sd", "process"):
+            v = as_real_number(getattr(self, key), f"filter {key}")
+            if not math.isfinite(v) or v < 0 or (v == 0 and key != "process"):
+                raise InvalidInputError(f"filter {key} must be finite and > 0, got {v}")
+            object.__setattr__(self, key, v)
+        check_scale(self.prior_depth_m, "filter prior_depth_m", " m")
+        object.__setattr__(
+            self, "certify_every", as_integer(self.certify_every, "filter certify_every", 1)
+        )
+        object.__setattr__(self, "alpha", check_alpha(self.alpha, "filter alpha"))
 
     def initial(self, s_hat_star, z_star) -> DepthState:
-        n = np.asarray(s_hat_star).shape[0]
+        n = as_points(s_hat_star, "s_hat_star").shape[0]
         rho = np.full(n, 1.0 / self.prior_depth_m)
         var = (self.prior_rel_sd * rho) ** 2
         return DepthState(1.0 / rho, FilterMemo(rho, var, None))
 
     def update(self, state: DepthState, inp: DepthInput) -> DepthState:
         mem: FilterMemo = state.memo
-        s = np.asarray(inp.s_hat, dtype=float)
-        v, dt = np.asarray(inp.twist, dtype=float), float(inp.dt)
+        s = as_points(inp.s_hat, "s_hat")
+        v, dt = as_real(inp.twist, "twist"), as_real_number(inp.dt, "Δt")
         rho, var = mem.rho.copy(), mem.var.copy()
         rss, count = mem.rss, mem.count
         if mem.s_prev is not None and float(v[:3] @ v[:3]) > 0:

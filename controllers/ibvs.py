@@ -17,16 +17,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.arrays import vector_norm
 from controllers.errors import (
     ConfigurationError,
+    IllConditionedError,
     InvalidInputError,
     NonFiniteError,
     NonPositiveDepthError,
     ShapeMismatchError,
 )
 from controllers.interaction import (
+    MAGNITUDE_RANGE,
     as_depths,
     as_points,
+    as_real,
+    as_real_number,
+    check_scale,
+    checked_pseudo_inverse,
     interaction_matrix,
     interaction_matrix_unchecked,
     least_squares,
@@ -59,6 +66,7 @@ class ConstantGain:
     lam: float
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "lam", as_real_number(self.lam, "gain λ"))
         if not (math.isfinite(self.lam) and self.lam > 0):
             raise InvalidInputError(f"gain λ must be finite and > 0, got {self.lam}")
 
@@ -78,6 +86,8 @@ class AdaptiveGain:
     slope: float
 
     def __post_init__(self) -> None:
+        for key in ("lambda_0", "lambda_inf", "slope"):
+            object.__setattr__(self, key, as_real_number(getattr(self, key), f"gain {key}"))
         vals = (self.lambda_0, self.lambda_inf, self.slope)
         if not all(math.isfinite(v) for v in vals) or self.lambda_inf <= 0 or self.slope < 0:
             raise InvalidInputError(f"adaptive gain needs λ∞ > 0, λ'0 ≥ 0, finite; got {vals}")
@@ -98,8 +108,12 @@ def as_gain(gain) -> Gain:
     """A gain object: ConstantGain / AdaptiveGain as given, a positive number as ConstantGain."""
     if isinstance(gain, ConstantGain | AdaptiveGain):
         return gain
-    if isinstance(gain, int | float) and not isinstance(gain, bool):
-        return ConstantGain(float(gain))
+    try:
+        lam = as_real_number(gain, "gain")
+    except InvalidInputError:
+        lam = None
+    if lam is not None:
+        return ConstantGain(lam)
     raise ConfigurationError(
         f"gain must be a number λ > 0, ConstantGain or AdaptiveGain; got {gain!r}"
     )
@@ -114,16 +128,35 @@ class TwistLimit:
     max_angular: float = math.inf
 
     def __post_init__(self) -> None:
+        for key in ("max_linear", "max_angular"):
+            object.__setattr__(self, key, as_real_number(getattr(self, key), f"twist {key}"))
         if not (self.max_linear > 0 and self.max_angular > 0):
             raise InvalidInputError(
                 f"twist limits must be > 0, got {self.max_linear}, {self.max_angular}"
             )
 
     def apply(self, v: np.ndarray) -> tuple[np.ndarray, float]:
+        """(the saturated twist, the factor k ≤ 1) of a finite twist v (6,) = (ν, ω)."""
+        v = as_real(v, "twist v")
+        if v.shape != (6,):
+            raise ShapeMismatchError(f"a twist v has shape (6,), got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise NonFiniteError(f"twist v holds NaN or inf: {v}")
+        return self.saturate(v)
+
+    def saturate(self, v: np.ndarray) -> tuple[np.ndarray, float]:
+        """:meth:`apply` of a twist already known finite (6,) (the law's every step). The norms
+        are computed without overflow (:func:`controllers.arrays.vector_norm`), so a huge twist
+        is scaled down in its direction, never squared into inf and zeroed; a twist whose norm
+        itself exceeds double precision is an IllConditionedError."""
         if self.max_linear == math.inf and self.max_angular == math.inf:
             return v, 1.0
-        nl = math.sqrt(float(v[:3] @ v[:3]))
-        na = math.sqrt(float(v[3:] @ v[3:]))
+        nl, na = vector_norm(v[:3]), vector_norm(v[3:])
+        if math.isinf(nl) or math.isinf(na):
+            raise IllConditionedError(
+                f"the twist's norm overflows double precision (largest entry "
+                f"{float(np.max(np.abs(v))):.3g}): a gain or an error in the wrong units?"
+            )
         k = min(
             1.0, self.max_linear / nl if nl > 0 else 1.0, self.max_angular / na if na > 0 else 1.0
         )
@@ -160,12 +193,13 @@ class IBVSLaw:
         z_hat_star = np.array(as_depths(self.z_hat_star, s_star.shape[0], "z_hat_star"))
         if s_star.ndim != 2:
             raise ShapeMismatchError(f"s_star must be (n, 2), got {s_star.shape}")
+        check_scale(z_hat_star, "assumed desired depth ẑ*", " m")
         object.__setattr__(self, "choice", InteractionChoice.parse(self.choice))
         object.__setattr__(self, "gain", as_gain(self.gain))
         if not isinstance(self.limit, TwistLimit):
             raise ConfigurationError(f"limit must be a TwistLimit, got {self.limit!r}")
         L_star = interaction_matrix(s_star, z_hat_star)
-        pinv = pseudo_inverse(L_star)
+        pinv = checked_pseudo_inverse(s_star, z_hat_star)  # names collinear vs. magnitudes
         for name, a in (
             ("s_star", s_star),
             ("z_hat_star", z_hat_star),
@@ -189,11 +223,14 @@ class IBVSLaw:
         """L̂ of CURRENT (L(ẑ(t), s(t))) or MEAN (½(L(ẑ*, s*) + L(ẑ(t), s(t))))."""
         if z_hat is None:
             raise InvalidInputError(f"the {self.choice.value} interaction matrix needs ẑ(t)")
-        z = np.asarray(z_hat, dtype=float)
+        z = as_real(z_hat, "ẑ(t)")
         if z.shape != (self.n_points,):
             raise ShapeMismatchError(f"ẑ(t) has shape {z.shape}, expected ({self.n_points},)")
-        if not z.min() > 0.0 or not np.isfinite(z.max()):
+        z_min, z_max = z.min(), z.max()
+        if not z_min > 0.0 or not np.isfinite(z_max):
             raise NonPositiveDepthError(f"assumed depths ẑ(t) must be finite and > 0, got {z}")
+        if not (MAGNITUDE_RANGE[0] <= z_min and z_max <= MAGNITUDE_RANGE[1]):
+            check_scale(z, "assumed depth ẑ(t)", " m")
         L_cur = interaction_matrix_unchecked(s, z)
         return L_cur if self.choice is InteractionChoice.CURRENT else 0.5 * (self.L_star + L_cur)
 
@@ -205,7 +242,7 @@ class IBVSLaw:
         as the pseudo-inverse). Raises DegenerateLayoutError for a rank-deficient L̂ and
         NonPositiveDepthError for ẑ ≤ 0.
         """
-        s = np.asarray(s, dtype=float)
+        s = as_real(s, "s")
         if s.shape != self.s_star.shape:
             raise ShapeMismatchError(f"s has shape {s.shape}, s* has {self.s_star.shape}")
         error = (s - self.s_star).reshape(-1)
@@ -215,8 +252,13 @@ class IBVSLaw:
             e = self.L_star_pinv @ error
         else:
             e = least_squares(self._interaction(s, z_hat), error)
-        lam = float(self.gain(float(np.sqrt(e @ e))))
-        v, k = self.limit.apply(-lam * e)
+        lam = float(self.gain(vector_norm(e)))
+        if not math.isfinite(lam * float(np.max(np.abs(e)))):  # Python floats: inf, no warning
+            raise IllConditionedError(
+                f"the twist −λe overflows double precision (λ = {lam:.3g}, ‖e‖ = "
+                f"{vector_norm(e):.3g}): a gain or an error in the wrong units?"
+            )
+        v, k = self.limit.saturate(-lam * e)
         return IBVSCommand(v=v, e=e, error=error, lam=lam, saturation=k)
 
 

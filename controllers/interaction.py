@@ -28,39 +28,100 @@ MAX_NORMALIZED = 1e6
 
 
 def as_real(x, name: str) -> np.ndarray:
-    """``x`` as a float array; a complex, string or object input is an InvalidInputError (never
-    silently truncated to its real part, never numpy's own exception). The one converter of
-    every validator of the analysis API."""
-    arr = np.asarray(x) if not isinstance(x, np.ndarray) else x
+    """``x`` as a float array; anything that is not an array of real numbers is an
+    InvalidInputError naming ``name``: complex values (never silently truncated to their real
+    part), strings (numeric ones too: "1" is text, not a number), booleans, None, mappings,
+    ragged nestings and objects — never numpy's own exception. The one converter of every
+    array input of ``controllers/``."""
+    if isinstance(x, np.ndarray):
+        arr = x
+    else:
+        if isinstance(x, str | bytes):
+            raise InvalidInputError(f"{name} must be an array of real numbers, got the text {x!r}")
+        try:
+            arr = np.asarray(x)
+        except (TypeError, ValueError):  # ragged nestings, objects numpy cannot lay out
+            raise InvalidInputError(
+                f"{name} must be an array of real numbers, got a ragged or unreadable "
+                f"{type(x).__name__}"
+            ) from None
     kind = arr.dtype.kind
+    if kind in "iuf":
+        return np.asarray(arr, dtype=float)
     if kind == "c":
         raise InvalidInputError(f"{name} must be real, got complex values")
-    if kind not in "biuf":
-        try:
-            arr = np.asarray(arr, dtype=float)
-        except (TypeError, ValueError):
-            raise InvalidInputError(
-                f"{name} must be an array of real numbers, got {type(x).__name__}"
-            ) from None
-    return np.asarray(arr, dtype=float)
+    if kind == "O" and all(_is_real(v) for v in arr.flat):
+        return np.asarray(arr, dtype=float)
+    what = {"b": "booleans", "U": "text", "S": "text", "O": "objects"}.get(kind, arr.dtype.name)
+    raise InvalidInputError(f"{name} must be an array of real numbers, got {what}")
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
 
 
 def as_real_number(v, name: str) -> float:
-    """One real number (a Python or numpy int or float; not a bool, a string, None or an
-    array) as a float, else an InvalidInputError naming ``name``. The scalar twin of
-    :func:`as_real`, for the validators of scalar parameters."""
-    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real):
+    """One real number (a Python or numpy int or float, or a 0-d real array; not a bool, a
+    string, None, a complex or a longer array) as a float, else an InvalidInputError naming
+    ``name``. The scalar twin of :func:`as_real`, for the validators of scalar parameters."""
+    if isinstance(v, np.ndarray) and v.ndim == 0 and v.dtype.kind in "iuf":
+        return float(v)
+    if not _is_real(v):
         raise InvalidInputError(f"{name} must be a real number, got {v!r}")
     return float(v)
 
 
+def as_integer(v, name: str, minimum: int | None = None) -> int:
+    """One integer (a Python or numpy int; not a bool, not a float — 2.0, 1.5 and NaN are not
+    counts —, not a string) ≥ ``minimum`` when given, else an InvalidInputError naming
+    ``name``. The converter of every count, budget, index and seed of ``controllers/``."""
+    if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Integral):
+        raise InvalidInputError(f"{name} must be an integer, got {v!r}")
+    if minimum is not None and v < minimum:
+        raise InvalidInputError(f"{name} must be an integer ≥ {minimum}, got {v!r}")
+    return int(v)
+
+
+def as_integers(x, name: str, minimum: int | None = None) -> np.ndarray:
+    """An array of integers (int64; not floats, not booleans, not text) all ≥ ``minimum``
+    when given, else an InvalidInputError naming ``name``: the array twin of
+    :func:`as_integer` (seeds of a batch)."""
+    try:
+        a = x if isinstance(x, np.ndarray) else np.asarray(x)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be an array of integers, got {x!r}") from None
+    if a.dtype.kind not in "iu" or (a.dtype.kind == "u" and a.dtype.itemsize >= 8):
+        raise InvalidInputError(f"{name} must be an array of integers, got {a.dtype.name}")
+    if minimum is not None and a.size and int(a.min()) < minimum:
+        raise InvalidInputError(f"{name} must be integers ≥ {minimum}, got {a.min()}")
+    return a.astype(np.int64)
+
+
+#: depths (m) and unit-free scale factors (a depth scale, an intrinsics factor) the law and the
+#: models accept: beyond them the interaction matrix loses its meaning in double precision
+MAGNITUDE_RANGE = (1e-9, 1e9)
+
+
+def check_scale(x, name: str, unit: str = "") -> None:
+    """Refuse (IllConditionedError naming the magnitude) a depth or scale factor ``x`` (a number
+    or an array of them, positive) outside :data:`MAGNITUDE_RANGE`: a value of 1e300 or 1e-300
+    m is a unit mistake, and the maths would call the layout degenerate."""
+    a = np.asarray(x, dtype=float)
+    lo, hi = MAGNITUDE_RANGE
+    if a.size and not (float(np.min(a)) >= lo and float(np.max(a)) <= hi):
+        bad = float(np.min(a)) if not float(np.min(a)) >= lo else float(np.max(a))
+        raise IllConditionedError(
+            f"{name} = {bad:.3g}{unit} is outside [{lo:g}, {hi:g}]{unit}: no interaction matrix "
+            "is meaningful in double precision at that magnitude (check the units)"
+        )
+
+
 def as_index(j, n: int, name: str = "j") -> int:
     """A 0-based index in [0, n): an integer (not a bool, not a float, not a string)."""
-    if isinstance(j, bool | np.bool_) or not isinstance(j, numbers.Integral):
-        raise InvalidInputError(f"{name} must be an integer index, got {j!r}")
-    if not 0 <= int(j) < n:
+    j = as_integer(j, name)
+    if not 0 <= j < n:
         raise InvalidInputError(f"{name} must be in [0, {n}), got {j}")
-    return int(j)
+    return j
 
 
 def as_points(s: np.ndarray, name: str = "s", min_points: int = MIN_POINTS) -> np.ndarray:
@@ -97,7 +158,7 @@ def as_depths(z: np.ndarray, n: int, name: str = "z") -> np.ndarray:
 
 def C_matrix(s: np.ndarray) -> np.ndarray:
     """C(s) (2n×3), the depth-free part of A: rows [−1, 0, x_i] and [0, −1, y_i] (A = D(z)C(s))."""
-    s = np.asarray(s, dtype=float)
+    s = as_points(s, "s", min_points=1)
     n = s.shape[-2]
     C = np.zeros((*s.shape[:-2], n, 2, 3))
     C[..., 0, 0] = -1.0
@@ -109,20 +170,20 @@ def C_matrix(s: np.ndarray) -> np.ndarray:
 
 def D_matrix(z: np.ndarray) -> np.ndarray:
     """D(z) = diag(1/Z_1, 1/Z_1, …, 1/Z_n, 1/Z_n) (2n×2n)."""
-    z = np.asarray(z, dtype=float)
+    z = as_real(z, "z")
     d = np.repeat(1.0 / z, 2, axis=-1)
     return d[..., :, None] * np.eye(d.shape[-1])
 
 
 def A_matrix(s: np.ndarray, z: np.ndarray) -> np.ndarray:
     """A(z, s) = D(z) C(s) (2n×3), eq. (3): the translational columns of L."""
-    z = np.asarray(z, dtype=float)
+    z = as_real(z, "z")
     return np.repeat(1.0 / z, 2, axis=-1)[..., :, None] * C_matrix(s)
 
 
 def B_matrix(s: np.ndarray) -> np.ndarray:
     """B(s) (2n×3), eq. (4): rows [x y, −(1+x²), y] and [1+y², −x y, −x]."""
-    s = np.asarray(s, dtype=float)
+    s = as_points(s, "s", min_points=1)
     return interaction_matrix_unchecked(s, np.ones(s.shape[:-1]))[..., 3:]
 
 
@@ -220,15 +281,27 @@ def diagnose_rank(s: np.ndarray, z: np.ndarray, exc: Exception) -> InvalidInputE
             f"{np.degrees(np.arctan(big)):.5f}° off the optical axis): L is ill-conditioned; "
             "pixels where normalized coordinates are expected? (m = K⁻¹p)"
         )
-    try:
-        pseudo_inverse(interaction_matrix_unchecked(s, np.ones(s.shape[:-1])))
-    except DegenerateLayoutError:
+    unit = np.ones(s.shape[:-1])
+    if not _full_rank(s, unit):
+        if 0.0 < big < 1e-3 and _full_rank(s / big, unit):
+            return IllConditionedError(
+                f"normalized image coordinates reach only |s| = {big:.3g}: the layout is not "
+                "degenerate, its scale is (an intrinsics factor or a unit far off?)"
+            )
         return exc if isinstance(exc, InvalidInputError) else DegenerateLayoutError(str(exc))
     return IllConditionedError(
         f"the depths (Z from {float(np.min(z)):.3g} to {float(np.max(z)):.3g}) make L "
         "ill-conditioned although the points are not collinear: depths far from the scale of "
         "the layout (metres with normalized coordinates?)"
     )
+
+
+def _full_rank(s: np.ndarray, z: np.ndarray) -> bool:
+    try:
+        pseudo_inverse(interaction_matrix_unchecked(s, z))
+    except DegenerateLayoutError:
+        return False
+    return True
 
 
 def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
@@ -242,7 +315,7 @@ def pseudo_inverse(L: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
         raise ShapeMismatchError(f"L must be (..., 2n, 6) with 2n ≥ 6, got shape {L.shape}")
     if not np.all(np.isfinite(L)):
         raise NonFiniteError("L holds NaN or inf")
-    if not (isinstance(rcond, numbers.Real) and 0 < rcond < 1):
+    if not 0 < as_real_number(rcond, "rcond") < 1:
         raise InvalidInputError(f"rcond must be a number in (0, 1), got {rcond!r}")
     U, sv, Vt = np.linalg.svd(L, full_matrices=False)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -31,9 +31,11 @@ Usage::
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -41,14 +43,16 @@ from types import MappingProxyType
 import numpy as np
 import pinocchio as pin
 
-from controllers.arrays import readonly
+from controllers.arrays import readonly, vector_norm
 from controllers.errors import (
     ConfigurationError,
     IKConvergenceError,
+    IllConditionedError,
     InvalidInputError,
     NonFiniteError,
     ShapeMismatchError,
 )
+from controllers.interaction import as_integer, as_real, as_real_number
 from controllers.lie import as_transform, offset_pose
 
 __all__ = [
@@ -58,6 +62,7 @@ __all__ = [
     "JointVelocityResult",
     "PandaKinematics",
     "benchmark",
+    "ik_starts",
     "inverse_kinematics",
     "offset_pose",
     "twist_to_joint_velocities",
@@ -73,7 +78,7 @@ CAMERA_FRAME_NAME = "camera_optical"
 
 
 def _as_vector(x: object, n: int, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
+    a = as_real(x, name)
     if a.shape != (n,):
         raise ShapeMismatchError(f"{name} must have shape ({n},), got {a.shape}")
     if not np.isfinite(a).all():
@@ -153,22 +158,38 @@ class PandaKinematics:
         """
         T_hand_cam = as_transform(T_hand_cam, "T_hand_cam")
         T_wb = np.eye(4) if T_world_base is None else as_transform(T_world_base, "T_world_base")
+        if not isinstance(urdf_path, str | os.PathLike):
+            raise ConfigurationError(f"urdf_path must be a path, got {urdf_path!r}")
         urdf_path = Path(urdf_path)
         if not urdf_path.is_file():
             raise ConfigurationError(f"URDF not found: {urdf_path}")
-        names = tuple(arm_joint_names)
+        names = _names(arm_joint_names, "arm joint names")
         if len(names) != 7:
             raise ConfigurationError(f"the Panda has 7 arm joints, got {len(names)}: {names}")
         if len(set(names)) != len(names):
             raise ConfigurationError(f"duplicate arm joint names: {names}")
-        locked = {str(k): float(v) for k, v in locked_joints.items()}
+        if not isinstance(hand_link, str):
+            raise ConfigurationError(f"hand_link must be a link name (str), got {hand_link!r}")
+        if not isinstance(locked_joints, Mapping):
+            raise ConfigurationError(
+                f"locked_joints must map joint names to positions, got {locked_joints!r}"
+            )
+        locked = {
+            k: as_real_number(v, f"locked position of {k!r}")
+            for k, v in zip(_names(locked_joints, "locked joint names"), locked_joints.values())
+        }
         if set(locked) & set(names):
             raise ConfigurationError(
                 f"joints both arm and locked: {sorted(set(locked) & set(names))}"
             )
         del package_dir  # kinematics needs no meshes; accepted for the runner's uniform call
 
-        model = _reduced_model(pin.buildModelFromUrdf(str(urdf_path)), names, locked)
+        try:
+            full = pin.buildModelFromUrdf(str(urdf_path))
+        except (ValueError, RuntimeError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ConfigurationError(f"the urdf {urdf_path} cannot be read: {first}") from None
+        model = _reduced_model(full, names, locked)
         pin_idx = _arm_q_indices(model, names)
         fid = _add_camera_frame(model, hand_link, T_hand_cam)
         idx = np.array(pin_idx)
@@ -251,9 +272,10 @@ class PandaKinematics:
     def link_poses(self, q: np.ndarray, links: Sequence[str]) -> dict[str, np.ndarray]:
         """T_world_link (4×4, m) of the named URDF links at ``q`` (for drawing the robot)."""
         qp = self._to_pin(self._check_q(q))
+        names = _names(links, "links")
         pin.framesForwardKinematics(self._model, self._data, qp)
         out = {}
-        for name in links:
+        for name in names:
             if not self._model.existFrame(name):
                 raise ConfigurationError(f"no link {name!r} in the model")
             M = self._data.oMf[self._model.getFrameId(name)]
@@ -281,12 +303,29 @@ class PandaKinematics:
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:
         """True when every joint of ``q`` (rad) is within its URDF limits (± ``tol`` rad)."""
         q = self._check_q(q)
+        tol = as_real_number(tol, "tol")
+        if not (math.isfinite(tol) and tol >= 0):
+            raise InvalidInputError(f"tol must be finite and ≥ 0 rad, got {tol}")
         return bool(np.all(q >= self.q_lower - tol) and np.all(q <= self.q_upper + tol))
 
 
 # --------------------------------------------------------------------------------------------
 # twist → joint velocities
 # --------------------------------------------------------------------------------------------
+
+
+def _names(names: object, what: str) -> tuple[str, ...]:
+    """A sequence of names (str) as a tuple: one bare string is not a sequence of names."""
+    try:
+        if isinstance(names, str | bytes):
+            raise TypeError
+        out = tuple(names)
+    except TypeError:
+        raise ConfigurationError(f"{what} must be a sequence of names, got {names!r}") from None
+    bad = [n for n in out if not isinstance(n, str)]
+    if bad:
+        raise ConfigurationError(f"{what} must be strings, got {bad!r}")
+    return out
 
 
 def _reduced_model(full: pin.Model, names: tuple[str, ...], locked: dict[str, float]):
@@ -402,10 +441,12 @@ class DLSConfig:
             "posture_gain": self.posture_gain,
         }
         for k, v in vals.items():
+            v = as_real_number(v, f"DLSConfig.{k}")
             if not math.isfinite(v):
                 raise ConfigurationError(f"DLSConfig.{k} must be finite, got {v}")
             if v < 0:
                 raise ConfigurationError(f"DLSConfig.{k} must be >= 0, got {v}")
+            object.__setattr__(self, k, v)
         if self.sigma_threshold <= 0:
             raise ConfigurationError(
                 f"DLSConfig.sigma_threshold must be > 0, got {self.sigma_threshold}"
@@ -415,11 +456,16 @@ class DLSConfig:
                 "DLSConfig.velocity_limit_fraction must be in (0, 1], got "
                 f"{self.velocity_limit_fraction}"
             )
+        if not isinstance(self.clamp_position_limits, bool | np.bool_):
+            raise ConfigurationError(
+                "DLSConfig.clamp_position_limits must be True or False, got "
+                f"{self.clamp_position_limits!r}"
+            )
         if self.posture is not None:
-            p = tuple(float(x) for x in self.posture)
-            if len(p) != 7 or not all(math.isfinite(x) for x in p):
+            p = as_real(self.posture, "DLSConfig.posture")
+            if p.shape != (7,) or not np.all(np.isfinite(p)):
                 raise ConfigurationError(f"DLSConfig.posture must be 7 finite angles, got {p}")
-            object.__setattr__(self, "posture", p)
+            object.__setattr__(self, "posture", tuple(p.tolist()))
 
 
 @dataclass(frozen=True)
@@ -459,8 +505,8 @@ class JointVelocityResult:
     @property
     def twist_error(self) -> float:
         """‖achieved − requested‖ / max(‖requested‖, 1e-12) (relative, mixed units)."""
-        n = float(np.linalg.norm(self.requested_twist))
-        return float(np.linalg.norm(self.achieved_twist - self.requested_twist)) / max(n, 1e-12)
+        n = vector_norm(self.requested_twist)
+        return vector_norm(self.achieved_twist - self.requested_twist) / max(n, 1e-12)
 
 
 def _dls_solve(
@@ -480,6 +526,24 @@ def _dls_solve(
         gain = s / (s * s + rho2)
     qdot = Vt[:6].T @ (gain * (U.T @ twist))
     return qdot, Vt[6:].T, sigma_min, math.sqrt(rho2)
+
+
+#: twists with a larger entry are solved in units of that entry (no overflow in Uᵀv)
+_TWIST_PLAIN = 1e150
+
+
+def _twist_unit(v: np.ndarray) -> float:
+    """1 for an ordinary twist; the largest |entry| of a huge one (the DLS map is linear, so it
+    is solved for v / c). A twist whose norm exceeds double precision is refused."""
+    m = float(np.max(np.abs(v)))
+    if m <= _TWIST_PLAIN:
+        return 1.0
+    if math.isinf(vector_norm(v)):
+        raise IllConditionedError(
+            f"the twist's norm overflows double precision (largest entry {m:.3g}): no joint "
+            "velocities can be computed (a gain or a twist in the wrong units?)"
+        )
+    return m
 
 
 def _add_null_space(kin, q, qdot, null, zones, vlim, cfg: DLSConfig):
@@ -529,13 +593,18 @@ def twist_to_joint_velocities(
         dt: control period (s) for the position-limit clamp; None: no clamp.
     """
     cfg = DLSConfig() if config is None else config
+    if not isinstance(cfg, DLSConfig):
+        raise ConfigurationError(f"config must be a DLSConfig, got {cfg!r}")
     q = kin._check_q(q)
     v = _as_vector(twist_cam, 6, "twist_cam")
-    if dt is not None and not (math.isfinite(dt) and dt > 0):
-        raise InvalidInputError(f"dt must be a finite positive number of seconds, got {dt}")
+    if dt is not None:
+        dt = as_real_number(dt, "dt")
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidInputError(f"dt must be a finite positive number of seconds, got {dt}")
+    c = _twist_unit(v)
 
     J = kin._jacobian_pin(kin._to_pin(q))
-    qdot, null, sigma_min, rho = _dls_solve(J, v, cfg)
+    qdot, null, sigma_min, rho = _dls_solve(J, v if c == 1.0 else v / c, cfg)
 
     lo, hi = kin.q_lower, kin.q_upper
     m = cfg.joint_limit_margin
@@ -544,11 +613,15 @@ def twist_to_joint_velocities(
     near = bool(below.any() or above.any())
 
     # primary task: uniform scaling to the velocity limits (keeps the direction)
+    # (a huge twist was solved in units of c, the map being linear: scaled back without overflow)
     vlim = cfg.velocity_limit_fraction * kin.v_max
-    ratio = float(np.max(np.abs(qdot) / vlim))
+    ratio_c = float(np.max(np.abs(qdot) / vlim))
+    ratio = ratio_c * c
     scale = 1.0 if ratio <= 1.0 else 1.0 / ratio
-    if scale < 1.0:
-        qdot = qdot * scale
+    if ratio > 1.0:
+        qdot = qdot * scale if c == 1.0 else qdot / ratio_c
+    elif c != 1.0:
+        qdot = qdot * c
 
     null_scale = 1.0
     if near or cfg.posture_gain > 0.0:
@@ -597,9 +670,10 @@ def inverse_kinematics(
 
     Damped Gauss–Newton on the SE(3) error e = log6(T_cam(q)⁻¹ T_world_cam_desired) (twist in
     the current optical frame), with joint limits enforced by clipping each step. Starts from
-    ``q_init``; when that attempt stalls (e.g. at a joint limit) it retries from ``restarts``
-    random configurations drawn within the limits (deterministic under ``seed``). The returned
-    q is within the URDF limits.
+    ``q_init``; when that attempt stalls (e.g. at a joint limit) it retries from up to
+    ``restarts`` other starts, made one at a time (:func:`ik_starts`: the middle of the joint
+    ranges, then configurations drawn within the limits, deterministic under ``seed``). The
+    returned q is within the URDF limits.
 
     Raises:
         IKConvergenceError: no attempt reached ``tol_translation`` (m) and ``tol_rotation``
@@ -607,21 +681,22 @@ def inverse_kinematics(
     """
     T_des = as_transform(T_world_cam_desired, "T_world_cam_desired")
     q0 = kin._check_q(q_init)
+    tol_translation = as_real_number(tol_translation, "tol_translation")
+    tol_rotation = as_real_number(tol_rotation, "tol_rotation")
     if not (tol_translation > 0 and tol_rotation > 0):
         raise InvalidInputError(f"IK tolerances must be > 0, got {tol_translation}, {tol_rotation}")
-    if max_iterations < 1 or restarts < 0:
-        raise InvalidInputError(
-            f"bad IK budget: max_iterations={max_iterations}, restarts={restarts}"
-        )
+    max_iterations = as_integer(max_iterations, "IK max_iterations", 1)
+    restarts = as_integer(restarts, "IK restarts", 0)
+    seed = as_integer(seed, "IK seed", 0)
     M_des = pin.SE3(T_des)
     if kin._T_world_base_se3 is not None:
         M_des = kin._T_world_base_se3.actInv(M_des)  # desired pose in the base frame
     lo, hi = kin.q_lower, kin.q_upper
-    rng = np.random.default_rng(seed)
-    starts = [np.clip(q0, lo, hi)] + [rng.uniform(lo, hi) for _ in range(restarts)]
 
     best: tuple[float, np.ndarray, tuple[float, float]] | None = None
-    for start in starts:
+    attempts = 0
+    for start in ik_starts(kin, q0, restarts, seed):
+        attempts += 1
         q = start.copy()
         lam = 1e-6
         err = _ik_error(kin, q, M_des)
@@ -654,12 +729,36 @@ def inverse_kinematics(
     assert best is not None
     raise IKConvergenceError(
         f"inverse kinematics did not reach the camera pose within {tol_translation:g} m / "
-        f"{tol_rotation:g} rad after {len(starts)} attempts of {max_iterations} iterations; "
+        f"{tol_rotation:g} rad after {attempts} attempts of {max_iterations} iterations; "
         f"best residual {best[2][0]:.3g} m / {best[2][1]:.3g} rad (pose unreachable or blocked "
         "by joint limits)",
         residual=best[2],
         q_best=readonly(best[1]),
     )
+
+
+def ik_starts(kin: PandaKinematics, q_init, restarts: int, seed: int) -> Iterator[np.ndarray]:
+    """The starts of :func:`inverse_kinematics`, made lazily (``restarts`` may be huge): q_init
+    clipped into the limits, then ``restarts`` others that differ from it and from each other —
+    the middle of the joint ranges first (far from every limit, where a start at a limit
+    stalls the clipped steps), then configurations drawn uniformly within the limits from
+    ``default_rng(seed)``."""
+    q0 = np.clip(kin._check_q(q_init), kin.q_lower, kin.q_upper)
+    restarts = as_integer(restarts, "IK restarts", 0)
+    yield q0
+    mid = kin.q_mid()
+    rng = np.random.default_rng(as_integer(seed, "IK seed", 0))
+    others = itertools.chain(
+        [mid], (rng.uniform(kin.q_lower, kin.q_upper) for _ in itertools.count())
+    )
+    made = 0
+    for q in others:
+        if made == restarts:
+            return
+        if np.array_equal(q, q0):
+            continue
+        made += 1
+        yield q
 
 
 def _ik_error(kin: PandaKinematics, q: np.ndarray, M_des: pin.SE3) -> np.ndarray:
@@ -679,7 +778,8 @@ def _ik_cost(err: np.ndarray) -> float:
 def benchmark(kin: PandaKinematics, n: int = 2000, seed: int = 0) -> dict[str, float]:
     """Mean cost per call (µs) of the Jacobian alone, the camera pose, and Jacobian + DLS
     (:func:`twist_to_joint_velocities` with ``dt``), on random configurations and twists."""
-    rng = np.random.default_rng(seed)
+    n = as_integer(n, "benchmark n (calls)", 1)
+    rng = np.random.default_rng(as_integer(seed, "benchmark seed", 0))
     qs = rng.uniform(kin.q_lower, kin.q_upper, size=(n, 7))
     vs = rng.normal(scale=0.05, size=(n, 6))
     cfg = DLSConfig()

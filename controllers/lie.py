@@ -36,10 +36,7 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     R = I + a[ω]× + b[ω]×², t = (I + b[ω]× + c[ω]×²) ν with a = sin θ/θ, b = (1 − cos θ)/θ²,
     c = (θ − sin θ)/θ³ (series near θ = 0); written with scalars (it runs every servo step).
     """
-    try:
-        xi = np.asarray(xi, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"a twist must be 6 real numbers, got {xi!r}") from None
+    xi = as_real(xi, "a twist ξ")
     if xi.shape != (6,):
         raise ShapeMismatchError(f"a twist has shape (6,), got {xi.shape}")
     vx, vy, vz, wx, wy, wz = xi.tolist()
@@ -93,7 +90,7 @@ def pose_error(T_w_a: np.ndarray, T_w_b: np.ndarray) -> tuple[np.ndarray, np.nda
 def rotation_angle(R: np.ndarray) -> np.ndarray | float:
     """The angle θ ∈ [0, π] (rad) of rotations R (..., 3, 3): cos θ = (tr R − 1)/2, clipped.
     The one rotation-angle function of the project (a float for a single 3×3)."""
-    R = np.asarray(R, dtype=float)
+    R = as_real(R, "rotation R")
     if R.ndim == 2:
         try:
             c = 0.5 * (float(R[0, 0]) + float(R[1, 1]) + float(R[2, 2]) - 1.0)
@@ -111,8 +108,8 @@ def offset_pose(T_world_a: np.ndarray, translation: np.ndarray, theta_u: np.ndar
     by the rotation vector ``theta_u`` (rad, axes of a) about its own origin — e.g. a start
     pose ~1 mm / ~1° from the desired camera pose."""
     T = as_transform(T_world_a, "T_world_a")
-    t = np.asarray(translation, dtype=float)
-    w = np.asarray(theta_u, dtype=float)
+    t = as_real(translation, "translation")
+    w = as_real(theta_u, "θu")
     if t.shape != (3,) or w.shape != (3,):
         raise ShapeMismatchError(f"translation and θu must be 3-vectors, got {t.shape}, {w.shape}")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(w))):

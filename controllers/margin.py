@@ -43,12 +43,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.arrays import readonly
-from controllers.errors import InvalidInputError
-from controllers.interaction import as_depths, as_points
+from controllers.errors import InvalidInputError, NonFiniteError, ShapeMismatchError
+from controllers.interaction import as_depths, as_integer, as_points, as_real
 from controllers.stability import q11_matrix, routh_hurwitz_stable, sufficient_condition
 
 #: Up to this many points the Lyapunov test enumerates the 2ⁿ⁻¹ vertex pairs exactly.
 MAX_VERTEX_POINTS = 18
+#: :func:`vertex_signs` enumerates at most this many points (2²³ sign vectors, ≈ 1.6 GB)
+MAX_SIGN_POINTS = 24
 #: Largest ρ searched: γ_i = 1 ± ρ must stay > 0.
 RHO_CAP = 1.0 - 1e-6
 
@@ -79,7 +81,7 @@ class RobustnessMargin:
 
     def certifies(self, bounds) -> bool:
         """Every per-point bound on |ẑ_i/z_i − 1| is below the certified margin."""
-        b = np.asarray(bounds, dtype=float)
+        b = as_real(bounds, "bounds")
         return bool(np.all(np.isfinite(b)) and np.all(b < self.lower))
 
     def to_dict(self) -> dict:
@@ -116,9 +118,25 @@ def paper_box_bound(s_star, z_hat) -> float:
 
 def vertex_signs(n: int) -> np.ndarray:
     """The 2ⁿ⁻¹ sign vectors u ∈ {±1}ⁿ with u_0 = +1 (u and −u give the same test)."""
+    n = as_integer(n, "number of points n", 1)
+    if n > MAX_SIGN_POINTS:
+        raise InvalidInputError(
+            f"{n} points have 2^{n - 1} sign vectors: more than memory holds (at most "
+            f"{MAX_SIGN_POINTS} points)"
+        )
     k = np.arange(2 ** (n - 1))[:, None]
     bits = (k >> np.arange(n - 1)) & 1
     return np.hstack([np.ones((len(k), 1)), 1.0 - 2.0 * bits])
+
+
+def _finite(a, name: str, ndim: int) -> np.ndarray:
+    """``a`` as a finite real array of shape (3, 3) (ndim 2) or (n, 3, 3) (ndim 3)."""
+    a = as_real(a, name)
+    if a.ndim != ndim or a.shape[-2:] != (3, 3) or a.size == 0:
+        raise ShapeMismatchError(f"{name} must have {ndim} axes, (..., 3, 3), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise NonFiniteError(f"{name} holds NaN or inf")
+    return a
 
 
 def _whitened(M: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -138,9 +156,11 @@ def _worst(W: np.ndarray, signs: np.ndarray) -> np.ndarray:
 
 
 def lyapunov_bound(M: np.ndarray, P: np.ndarray | None = None) -> tuple[float, np.ndarray]:
-    """(ρ_L, the worst vertex u) of the quadratic-stability test with P (default I)."""
+    """(ρ_L, the worst vertex u) of the quadratic-stability test with P (default I), for the
+    point terms M (n, 3, 3) of :func:`point_terms` and a symmetric P ≻ 0 (3, 3)."""
+    M = _finite(M, "point terms M", 3)
     n = M.shape[0]
-    P = np.eye(3) if P is None else P
+    P = np.eye(3) if P is None else _finite(P, "Lyapunov matrix P", 2)
     W = _whitened(M, P)
     if W is None:
         return 0.0, np.ones(n)
@@ -236,6 +256,7 @@ def _search_upper(s, z_hat, directions: np.ndarray, rng, refine: int):
 def certified_margin(s_star, z_hat, seed: int = 0) -> tuple[float, float]:
     """(ρ_lo, ρ_paper) alone, without the search for an upper bound (cheap: for a per-step
     certificate). Same ρ_lo as :func:`robustness_margin`."""
+    seed = as_integer(seed, "seed", 0)
     s = as_points(s_star, "s_star")
     z_hat = as_depths(z_hat, s.shape[0], "z_hat")
     M = point_terms(s, z_hat)
@@ -253,6 +274,9 @@ def robustness_margin(
     ``search_directions`` random sign patterns and ``refine`` refinement steps for the upper
     bound (deterministic under ``seed``).
     """
+    search_directions = as_integer(search_directions, "search_directions", 0)
+    refine = as_integer(refine, "refine", 0)
+    seed = as_integer(seed, "seed", 0)
     s = as_points(s_star, "s_star")
     if s.ndim != 2:
         raise InvalidInputError("robustness_margin takes one layout (n, 2)")

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.errors import InvalidInputError, ShapeMismatchError
+from controllers.interaction import as_integer, as_real, as_real_number
 
 
 class Outcome(enum.Enum):
@@ -82,6 +83,9 @@ class OutcomeCriteria:
     max_iterations: int = 2000
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # numbers, and counts that are integers
+            check = as_integer if f.name in ("dwell", "max_iterations") else as_real_number
+            check(getattr(self, f.name), f"OutcomeCriteria.{f.name}")
         positive = {
             "feature_tol_px": self.feature_tol_px,
             "translation_tol": self.translation_tol,
@@ -151,16 +155,25 @@ def finish(state: MonitorState, outcome: Outcome, iteration: int) -> MonitorStat
     """Set an outcome decided outside the monitor (JOINT_LIMIT, SINGULAR, …); first one wins."""
     if state.outcome is not None:
         return state
-    return dataclasses.replace(state, outcome=outcome, outcome_iteration=int(iteration))
+    if not isinstance(outcome, Outcome):
+        raise InvalidInputError(f"outcome must be an Outcome, got {outcome!r}")
+    return dataclasses.replace(
+        state, outcome=outcome, outcome_iteration=as_integer(iteration, "iteration")
+    )
 
 
 def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria) -> MonitorState:
     """Fold one sample into the state (pure); once an outcome is set, the state is returned."""
     if state.outcome is not None:
         return state
-    fe = float(sample.feature_error_px)
-    te, re = float(sample.translation_error), float(sample.rotation_error)
-    k = int(sample.iteration)
+    fe = as_real_number(sample.feature_error_px, "feature_error_px")
+    te = as_real_number(sample.translation_error, "translation_error")
+    re = as_real_number(sample.rotation_error, "rotation_error")
+    tw = as_real_number(sample.twist_norm, "twist_norm")
+    md = as_real_number(sample.min_depth, "min_depth")
+    k = as_integer(sample.iteration, "iteration")
+    if not isinstance(sample.all_visible, bool | np.bool_):
+        raise InvalidInputError(f"all_visible must be True or False, got {sample.all_visible!r}")
     new_min = fe < state.min_feature_error_px
     mn = fe if new_min else state.min_feature_error_px
     conv = (
@@ -168,14 +181,14 @@ def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria
         and not te >= criteria.translation_tol
         and not re >= criteria.rotation_tol
     )
-    stall = sample.twist_norm < criteria.twist_dead and fe >= criteria.feature_tol_px
+    stall = tw < criteria.twist_dead and fe >= criteria.feature_tol_px
     conv_run = state.converged_run + 1 if conv else 0
     stall_run = state.stalled_run + 1 if stall else 0
     outcome = None
-    if not sample.all_visible or not sample.min_depth >= criteria.min_depth:
+    if not sample.all_visible or not md >= criteria.min_depth:
         outcome = Outcome.FEATURES_LOST
     elif (
-        not (math.isfinite(fe) and math.isfinite(sample.twist_norm))
+        not (math.isfinite(fe) and math.isfinite(tw))
         or (fe > criteria.divergence_factor * mn and fe > criteria.divergence_floor_px)
         or te > criteria.max_translation
     ):
@@ -210,6 +223,12 @@ class OutcomeRule:
 
     criteria: OutcomeCriteria = dataclasses.field(default_factory=OutcomeCriteria)
     hold_to_end: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.criteria, OutcomeCriteria):
+            raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {self.criteria!r}")
+        if not isinstance(self.hold_to_end, bool | np.bool_):
+            raise InvalidInputError(f"hold_to_end must be True or False, got {self.hold_to_end!r}")
 
     def update(
         self,
@@ -363,6 +382,14 @@ def _carried_run_length(b: np.ndarray, carried: np.ndarray) -> np.ndarray:
     return np.where(leading, rl + carried[:, None], rl)
 
 
+def _series(a: np.ndarray, shape: tuple, name: str) -> np.ndarray:
+    """A series (T,) or (B, T) broadcast to ``shape`` (ShapeMismatchError if it cannot be)."""
+    try:
+        return np.broadcast_to(np.atleast_2d(a), shape)
+    except ValueError:
+        raise ShapeMismatchError(f"{name} of shape {a.shape} does not fit {shape}") from None
+
+
 def classify_series(
     feature_error_px: np.ndarray,
     translation_error: np.ndarray,
@@ -380,17 +407,25 @@ def classify_series(
     result as one call on the whole series. Gives the same outcome and iteration as folding
     :func:`update` sample by sample (tested). Runs still undecided at the last column get −1.
     """
-    fe = np.atleast_2d(np.asarray(feature_error_px, dtype=float))
+    if not isinstance(criteria, OutcomeCriteria):
+        raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {criteria!r}")
+    fe = np.atleast_2d(as_real(feature_error_px, "feature_error_px"))
     if fe.ndim != 2:
         raise ShapeMismatchError(f"series must be (T,) or (B, T), got {fe.shape}")
     if fe.shape[-1] == 0:
         raise InvalidInputError("series must hold at least one iteration")
-    arrs = [
-        np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)), fe.shape)
-        for a in (translation_error, rotation_error, twist_norm, min_depth)
-    ]
+    series = {
+        "translation_error": translation_error,
+        "rotation_error": rotation_error,
+        "twist_norm": twist_norm,
+        "min_depth": min_depth,
+    }
+    arrs = [_series(as_real(a, name), fe.shape, name) for name, a in series.items()]
     te, re, tw, md = arrs
-    vis = np.broadcast_to(np.atleast_2d(np.asarray(all_visible, dtype=bool)), fe.shape)
+    visible = np.asarray(all_visible)
+    if visible.dtype.kind != "b":
+        raise InvalidInputError(f"all_visible must be booleans, got {visible.dtype}")
+    vis = _series(visible, fe.shape, "all_visible")
     B, T = fe.shape
     carry = SeriesCarry.initial(B) if carry is None else carry
     fe_min = np.minimum.accumulate(
@@ -449,7 +484,8 @@ DEPARTURE_FACTOR = 10.0
 def departure_iteration(translation_norm: np.ndarray, factor: float = DEPARTURE_FACTOR):
     """First iteration k with ‖t_k‖ > ``factor`` · ‖t_0‖ (None: never), for a series (T,) of
     translation-error norms; for a batch (B, T) an int array with −1 where never."""
-    t = np.asarray(translation_norm, dtype=float)
+    t = as_real(translation_norm, "translation_norm")
+    factor = as_real_number(factor, "departure factor")
     if t.ndim not in (1, 2):
         raise ShapeMismatchError(f"a series is (T,) or (B, T), got {t.shape}")
     if t.ndim == 2 and t.shape[1] == 0:

@@ -22,8 +22,8 @@ import numpy as np
 from controllers.arrays import readonly
 from controllers.assets import asset_path
 from controllers.camera import Intrinsics
-from controllers.errors import ConfigurationError, InvalidInputError
-from controllers.interaction import as_depths, as_points
+from controllers.errors import ConfigurationError, InvalidInputError, ShapeMismatchError
+from controllers.interaction import as_depths, as_integer, as_points, as_real_number
 
 #: File name of the layout in the assets folder (:mod:`controllers.assets`).
 LAYOUT_NAME = "paper_layout.json"
@@ -44,7 +44,9 @@ class DepthCase:
 
     def points_camera(self, s_star: np.ndarray) -> np.ndarray:
         """X_i = Z_i (x_i, y_i, 1) (n, 3): the 3-D points in the desired camera frame (eq. 1)."""
-        s = np.asarray(s_star, dtype=float)
+        s = as_points(s_star, "s_star")
+        if s.shape != (len(self.z), 2):
+            raise ShapeMismatchError(f"s_star must be ({len(self.z)}, 2), got {s.shape}")
         return self.z[:, None] * np.concatenate([s, np.ones((s.shape[0], 1))], axis=1)
 
 
@@ -82,17 +84,23 @@ class PaperLayout:
 def layout_from_dict(data: dict) -> PaperLayout:
     """Build a :class:`PaperLayout` from the JSON structure written by find_paper_layout.py."""
     try:
-        s = as_points(np.asarray(data["s_star"], dtype=float), "s_star")
+        s = as_points(data["s_star"], "s_star")
         cases = {}
         for name in ("stable", "unstable"):
             c = data["cases"][name]
-            z = as_depths(np.asarray(c["z"], dtype=float), s.shape[0], f"{name}.z")
-            zh = as_depths(np.asarray(c["z_hat"], dtype=float), s.shape[0], f"{name}.z_hat")
+            z = as_depths(c["z"], s.shape[0], f"{name}.z")
+            zh = as_depths(c["z_hat"], s.shape[0], f"{name}.z_hat")
             cases[name] = DepthCase(name, readonly(z), readonly(zh))
         img = data["image"]
-        image = (int(img["width"]), int(img["height"]), float(img["fovy_deg"]))
+        image = (
+            as_integer(img["width"], "image width", 1),
+            as_integer(img["height"], "image height", 1),
+            as_real_number(img["fovy_deg"], "image fovy_deg"),
+        )
     except KeyError as exc:
         raise InvalidInputError(f"paper layout data lacks the key {exc}") from None
+    except (TypeError, IndexError) as exc:  # a list or a number where a table is expected
+        raise InvalidInputError(f"paper layout data is malformed: {exc}") from None
     return PaperLayout(
         s_star=readonly(s),
         stable=cases["stable"],

@@ -24,7 +24,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from controllers.errors import InvalidInputError
-from controllers.interaction import as_real_number
+from controllers.interaction import as_integer, as_real_number
 from controllers.rig import Frame, check_joint_speed_limit
 
 
@@ -166,12 +166,6 @@ def _rate(value, name: str) -> float:
     return r
 
 
-def _count(value, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise InvalidInputError(f"{name} must be an integer ≥ {low}, got {value!r}")
-    return int(value)
-
-
 class _Fault:
     """Shared parts of the fault wrappers: the inner sensor, teaching, the image flag."""
 
@@ -224,7 +218,7 @@ class Occlusion(_Fault):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rate", _rate(self.rate, "occlusion rate"))
-        object.__setattr__(self, "frames", _count(self.frames, "occlusion frames", 1))
+        object.__setattr__(self, "frames", as_integer(self.frames, "occlusion frames", 1))
 
     def initial_state(self):
         return (-1, 0)  # (dot, frames left)
@@ -307,8 +301,10 @@ class FaultConfig:
     def __post_init__(self) -> None:
         for key in ("drop_rate", "occlusion_rate", "outlier_rate"):
             object.__setattr__(self, key, _rate(getattr(self, key), key))
-        object.__setattr__(self, "occlusion_frames", _count(self.occlusion_frames, "k", 1))
-        if self.latency_frames not in (0, 1) or isinstance(self.latency_frames, bool):
+        object.__setattr__(
+            self, "occlusion_frames", as_integer(self.occlusion_frames, "occlusion_frames", 1)
+        )
+        if as_integer(self.latency_frames, "latency_frames") not in (0, 1):
             raise InvalidInputError(f"latency_frames must be 0 or 1, got {self.latency_frames!r}")
         object.__setattr__(self, "outlier_px", check_pixel_length(self.outlier_px, "outlier_px"))
         if self.joint_velocity_limit is not None:

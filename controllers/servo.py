@@ -38,7 +38,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from controllers.arrays import readonly
+from controllers.arrays import readonly, vector_norm
 from controllers.camera import (
     Intrinsics,
     apply_normalizing_map,
@@ -119,7 +119,8 @@ class StepRecord:
     translation_error (3,) / R_error (3×3): the camera pose in the desired camera frame;
     sample / state: the monitor's view and verdict after this step; law_error: why the law
     could not be evaluated, if so; depth: the depth source's state after this step (an
-    estimator's memo: estimates, bounds, certificates).
+    estimator's memo: estimates, bounds, certificates). A record holds its frame, hence a
+    rendered frame's image (0.9 MB): an observer keeps what it needs of it, not the record.
     """
 
     iteration: int
@@ -354,7 +355,7 @@ def _judge(run: _Run, k: int, frame: Frame, meas: Measurement, command, law_erro
         feature_error_px=math.sqrt(float(fe2.sum())),
         translation_error=math.sqrt(float(t_err @ t_err)),
         rotation_error=rotation_angle(R_err),
-        twist_norm=math.sqrt(float(v @ v)),
+        twist_norm=vector_norm(v),
         min_depth=float(frame.points_cam[:, 2].min()),
         all_visible=meas.complete,
     )
@@ -498,17 +499,38 @@ def unserved(setup: ServoSetup, outcome: Outcome, message: str) -> ServoResult:
 
 
 class _TraceBuilder:
-    """The observer that keeps the trace (the loop's own; lists appended once per step)."""
+    """The observer that keeps the trace (the loop's own).
+
+    Per step it keeps one tuple of the small arrays and numbers the :class:`Trace` is made of
+    (the record's own, not copies: about 1 KB a step for 4 points), never the record, its frame
+    or the frame's image, so a rendered run's memory does not grow with its images (0.9 MB
+    each). They are stacked once, in :meth:`build`, as before."""
 
     def __init__(self) -> None:
-        self.rows: list[StepRecord] = []
+        self.rows: list[tuple] = []
         self.p_star = None
 
     def start(self, setup: ServoSetup) -> None:
         self.p_star = setup.p_star
 
     def step(self, record: StepRecord) -> None:
-        self.rows.append(record)
+        f, cmd, rig = record.frame, record.command, record.rig
+        self.rows.append(
+            (
+                f.time,
+                record.sample.feature_error_px,
+                record.measurement.pixels,
+                record.translation_error,
+                record.R_error,
+                None if cmd is None else cmd.v,
+                None if cmd is None else cmd.e,
+                None if rig is None else rig.achieved,
+                None if rig is None else rig.actuation,
+                f.q,
+                record.z_hat,
+                f.depths,
+            )
+        )
 
     def end(self, result: ServoResult) -> None:
         pass
@@ -516,31 +538,28 @@ class _TraceBuilder:
     def build(self, n: int) -> Trace:
         rows = self.rows
         k = len(rows)
-
-        def stack(get, shape):
-            return readonly(np.array([get(r) for r in rows], dtype=float).reshape(k, *shape))
-
-        m = 0 if not rows or rows[0].frame.q is None else len(rows[0].frame.q)
-        return Trace(
-            time=stack(lambda r: r.frame.time, ()),
-            feature_error_px=stack(lambda r: r.sample.feature_error_px, ()),
-            measured_error_px=stack(
-                lambda r: float(np.linalg.norm(r.measurement.pixels - self.p_star)), ()
-            ),
-            translation_error=stack(lambda r: r.translation_error, (3,)),
-            rotation_error=readonly(so3_log_batch(stack(lambda r: r.R_error, (3, 3)))),
-            twist=stack(lambda r: r.twist, (6,)),
-            achieved_twist=stack(lambda r: np.zeros(6) if r.rig is None else r.rig.achieved, (6,)),
-            actuation=stack(lambda r: _actuation(r, m), (m,)),
-            q=stack(lambda r: np.zeros(m) if r.frame.q is None else r.frame.q, (m,)),
-            task_error=stack(lambda r: _NAN6 if r.command is None else r.command.e, (6,)),
-            z_hat=stack(lambda r: r.z_hat, (n,)),
-            depths=stack(lambda r: r.frame.depths, (n,)),
-            pixels=stack(lambda r: r.measurement.pixels, (n, 2)),
+        (time_, fe, pixels, t_err, R_err, v, e, achieved, act, q, z_hat, depths) = (
+            zip(*rows) if rows else ((),) * 12
         )
 
+        def stack(values, shape, absent=None):
+            values = [absent if x is None else x for x in values]
+            return readonly(np.array(values, dtype=float).reshape(k, *shape))
 
-def _actuation(r: StepRecord, m: int) -> np.ndarray:
-    if r.rig is None or r.rig.actuation is None:
-        return np.zeros(m)
-    return r.rig.actuation
+        m = 0 if not rows or q[0] is None else len(q[0])
+        zeros_m = np.zeros(m)
+        return Trace(
+            time=stack(time_, ()),
+            feature_error_px=stack(fe, ()),
+            measured_error_px=stack([float(np.linalg.norm(p - self.p_star)) for p in pixels], ()),
+            translation_error=stack(t_err, (3,)),
+            rotation_error=readonly(so3_log_batch(stack(R_err, (3, 3)))),
+            twist=stack(v, (6,), _ZERO6),
+            achieved_twist=stack(achieved, (6,), _ZERO6),
+            actuation=stack(act, (m,), zeros_m),
+            q=stack(q, (m,), zeros_m),
+            task_error=stack(e, (6,), _NAN6),
+            z_hat=stack(z_hat, (n,)),
+            depths=stack(depths, (n,)),
+            pixels=stack(pixels, (n, 2)),
+        )

@@ -86,10 +86,14 @@ class Target:
         margin = radii * 1.5
         if np.any(np.abs(pts[:, 0]) + margin > w / 2) or np.any(np.abs(pts[:, 1]) + margin > h / 2):
             raise InvalidInputError(f"dots must lie inside the plate {w}x{h} m with a margin")
-        d = np.linalg.norm(pts[:, None, :2] - pts[None, :, :2], axis=-1) + np.eye(len(pts)) * 1e9
-        rr = radii[:, None] + radii[None, :]
-        if np.any(d < 2.0 * rr):
-            raise InvalidInputError("dots overlap or are too close (need 2·(r_i + r_j) apart)")
+        pair = overlapping_pair(pts[:, :2], radii)
+        if pair is not None:
+            i, j = pair
+            gap = float(np.linalg.norm(pts[i, :2] - pts[j, :2]))
+            raise InvalidInputError(
+                f"dots overlap or are too close (need 2·(r_i + r_j) apart): dots {i} and {j} "
+                f"are {gap:.4g} m apart, need {2.0 * (radii[i] + radii[j]):.4g} m"
+            )
         if self.texture_px < 64:
             raise ConfigurationError(f"texture_px must be >= 64, got {self.texture_px}")
         object.__setattr__(self, "points", pts)
@@ -148,6 +152,67 @@ class Target:
     def points_in(self, T_x_target: np.ndarray) -> np.ndarray:
         """The feature points (n, 3) expressed in frame x, given the target's pose in x."""
         return transform_points(T_x_target, self.points)
+
+
+#: pairs of dots compared at once by :func:`overlapping_pair` (bounds its memory: ~10 MB)
+_PAIRS_PER_BATCH = 1 << 17
+
+
+def overlapping_pair(xy: np.ndarray, radii: np.ndarray) -> tuple[int, int] | None:
+    """The first pair (i, j) of dots closer than 2·(r_i + r_j) in the plane (``xy`` (n, 2)
+    finite, ``radii`` (n,) > 0), or None.
+
+    A grid hash: square cells of 4·max r (the largest distance that can be too close), so a dot
+    is compared only with the dots of its own cell and of the adjacent ones, in batches of
+    :data:`_PAIRS_PER_BATCH` pairs: O(n log n) time and O(n) memory for any layout whose dots
+    are spread over the cells (every valid layout of equal dots: at most 4 in a cell), instead
+    of the n×n distance matrix (20 000 dots: 19 GB). The distance is the same √(dx² + dy²) as
+    that matrix's, so the decision is the same bit for bit.
+    """
+    n = len(xy)
+    if n < 2:
+        return None
+    lo = xy.min(axis=0)
+    extent = float(np.max(xy.max(axis=0) - lo))
+    # at most 2^24 cells a side (far-flung dots share cells rather than overflow the keys), a
+    # little over 4·max r so that the cell index's rounding (< 1e-8 cell) cannot split a pair
+    cell = max(4.0 * float(radii.max()), extent / 2.0**24) * (1.0 + 1e-6)
+    ij = np.minimum(np.floor((xy - lo) / cell), 2.0**24).astype(np.int64)
+    key = (ij[:, 0] << 32) + ij[:, 1] + 1  # row-major; +1: the cell below row 0 is no key
+    order = np.argsort(key, kind="stable")
+    key, xy, radii = key[order], xy[order], radii[order]
+    cells, start, count = np.unique(key, return_index=True, return_counts=True)
+    for dx, dy in ((0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):  # each neighbouring pair once
+        if dx == dy == 0:  # the later dots of the same cell
+            own = np.searchsorted(cells, key)
+            first, stop = np.arange(1, n + 1), start[own] + count[own]
+        else:
+            want = key + (dx << 32) + dy
+            c = np.minimum(np.searchsorted(cells, want), len(cells) - 1)
+            found = cells[c] == want
+            first = np.where(found, start[c], 0)
+            stop = np.where(found, start[c] + count[c], 0)
+        pair = _first_close(xy, radii, first, stop)
+        if pair is not None:
+            return int(order[pair[0]]), int(order[pair[1]])
+    return None
+
+
+def _first_close(xy, radii, first, stop):
+    """The first pair (i, j), j in [first_i, stop_i), closer than 2·(r_i + r_j), or None."""
+    lens = np.maximum(stop - first, 0)
+    ends = np.cumsum(lens)
+    total = int(ends[-1])
+    for t0 in range(0, total, _PAIRS_PER_BATCH):
+        t = np.arange(t0, min(t0 + _PAIRS_PER_BATCH, total))
+        i = np.searchsorted(ends, t, side="right")
+        j = first[i] + (t - (ends[i] - lens[i]))
+        d = xy[i] - xy[j]
+        close = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < 2.0 * (radii[i] + radii[j])
+        if close.any():
+            k = int(np.argmax(close))
+            return int(i[k]), int(j[k])
+    return None
 
 
 def T_target_cam_facing(

@@ -414,6 +414,61 @@ def test_ik_raises_project_error_on_unreachable_pose(kin):
     assert kin.within_limits(info.value.q_best)
 
 
+def _reached_from_mid(kin):
+    """Camera poses reached by IK from the middle of the joint ranges (the middle itself and
+    poses a few cm / degrees from it)."""
+    T_mid = kin.camera_pose(kin.q_mid())
+    poses = [T_mid] + [
+        offset_pose(T_mid, t, np.radians(r))
+        for t, r in (([0.03, 0, 0], [0, 5, 0]), ([0, -0.04, 0.02], [8, 0, -5]))
+    ]
+    for T in poses:
+        inverse_kinematics(kin, T, kin.q_mid(), restarts=0)  # reached from q_mid: by construction
+    return poses
+
+
+def test_ik_finds_from_the_joint_limits_a_pose_reached_from_q_mid(kin):
+    for T in _reached_from_mid(kin):
+        for q_init in (kin.q_lower, kin.q_upper):
+            q = inverse_kinematics(kin, T, q_init)
+            assert max(pose_error(kin.camera_pose(q), T)) < 1e-6 and kin.within_limits(q)
+
+
+def test_ik_restarts_differ_from_each_other(kin):
+    from itertools import islice
+
+    from controllers.kinematics import ik_starts
+
+    starts = list(islice(ik_starts(kin, kin.q_lower, 6, seed=0), 7))
+    assert len(starts) == 7 and np.array_equal(starts[0], kin.q_lower)
+    assert len({tuple(q) for q in starts}) == 7  # seeded restarts differ from each other
+    assert all(kin.within_limits(q) for q in starts)
+    again = list(ik_starts(kin, kin.q_lower, 6, seed=0))
+    assert all(np.array_equal(a, b) for a, b in zip(starts, again))  # deterministic
+    other = list(ik_starts(kin, kin.q_lower, 6, seed=1))
+    assert not np.array_equal(other[2], starts[2])
+
+
+def test_ik_restarts_are_made_lazily(kin, monkeypatch):
+    """restarts=10**9 must not build a billion starts before the first attempt."""
+    real = np.random.default_rng
+    drawn = []
+
+    class Counting:
+        def __init__(self, seed=None):
+            self.rng = real(seed)
+
+        def uniform(self, *args, **kw):
+            drawn.append(1)
+            assert len(drawn) < 1000, "every restart was built before the first attempt"
+            return self.rng.uniform(*args, **kw)
+
+    monkeypatch.setattr(np.random, "default_rng", Counting)
+    T = _reached_from_mid(kin)[1]
+    q = inverse_kinematics(kin, T, kin.q_lower, restarts=10**9)
+    assert max(pose_error(kin.camera_pose(q), T)) < 1e-6 and len(drawn) < 10
+
+
 # ---- MuJoCo cross-checks --------------------------------------------------------------------
 
 

@@ -205,7 +205,11 @@ def test_blueprint_has_the_estimation_views_only_when_asked(recorded, tmp_path):
     without = blueprint_views(plain)
     assert {o for _, _, o in with_est} >= ESTIMATION_VIEWS
     assert not {o for _, _, o in without} & ESTIMATION_VIEWS
-    assert [v for v in with_est if v[2] not in ESTIMATION_VIEWS] == without
+    # the same views otherwise (the eigenvalue plot is named and ranged for two predictions)
+    same = [(k, o) for k, _, o in with_est if o not in ESTIMATION_VIEWS]
+    assert same == [(k, o) for k, _, o in without]
+    eig = {n for _, n, o in with_est if o == "plots/prediction"}
+    assert len(eig) == 1 and "the guess, then the certified" in eig.pop()
     # image, 3-D, summary, events and the 7 plots of the free camera
     assert len(without) == 11 and {k for k, _, _ in with_est} == {
         "2D",

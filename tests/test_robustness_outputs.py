@@ -271,14 +271,14 @@ def test_run_all_takes_the_common_options(tmp_path, capsys):
 
 
 def test_huge_noise_is_refused_by_the_library_too():
-    from controllers.errors import InvalidInputError
+    from controllers.errors import ConfigurationError, InvalidInputError
     from controllers.sensors import IdealSensor, NoisySensor
     from scenarios.core.runner import RunOptions, run
     from scenarios.core.scenario_file import load_case
 
     with pytest.raises(InvalidInputError, match="larger than any image"):
         NoisySensor(IdealSensor(), 1e308)
-    with pytest.raises(InvalidInputError, match="larger than any image"):
+    with pytest.raises(ConfigurationError, match="larger than any image"):
         run(load_case("free_paper_stable"), RunOptions(noise_px=1e308))
 
 

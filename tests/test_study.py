@@ -203,7 +203,7 @@ def test_resume_computes_only_missing_chunks_and_never_duplicates(tmp_path):
     r3 = execute(spec, a, workers=0, resume=True, progress=False)
     assert r3.computed == 0
     other = load_study(write(tmp_path, SMALL.replace("seed = 7", "seed = 8"), "o.toml"))
-    with pytest.raises(ConfigurationError, match="another file"):
+    with pytest.raises(ConfigurationError, match=r"another hash .*the study's values"):
         execute(other, a, workers=0, resume=True, progress=False)
     execute(spec, b, workers=0, progress=False)
     assert without_timing(read_dataset(b)).equals(full)  # deterministic

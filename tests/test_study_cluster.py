@@ -56,15 +56,40 @@ def reference(tmp_path_factory):
     return path, rows(folder / "in")
 
 
+def listening(pids) -> dict[int, list[tuple[str, int]]]:
+    """The listening TCP sockets (address, port) of each process ``pids``."""
+    import psutil
+
+    out = {}
+    for pid in pids:
+        conns = psutil.Process(pid).net_connections(kind="inet")
+        out[pid] = [c.laddr[:2] for c in conns if c.status == psutil.CONN_LISTEN]
+    return out
+
+
 def test_local_cluster_1_and_2_workers_equal_in_process(tmp_path, reference):
+    """… and every process of the study (this one: the scheduler, its dashboard, the nannies;
+    the worker processes) listens on 127.0.0.1 only."""
+    import psutil
+
     path, ref = reference
     spec = load_study(path)
     assert ref.num_rows == spec.total_runs == 240
     for n in (1, 2):
-        said = []
-        execute(spec, tmp_path / f"w{n}", workers=n, progress=False, say=said.append)
+        said, sockets = [], {}
+
+        def say(line, said=said, sockets=sockets):  # the cluster is up, no chunk sent yet
+            said.append(line)
+            kids = psutil.Process().children(recursive=True)
+            sockets.update(listening([os.getpid(), *(k.pid for k in kids)]))
+
+        execute(spec, tmp_path / f"w{n}", workers=n, progress=False, say=say)
         assert said and said[0].startswith("Dask dashboard: http://127.0.0.1:")
         assert rows(tmp_path / f"w{n}").equals(ref), n
+        workers = [pid for pid in sockets if pid != os.getpid() and sockets[pid]]
+        assert len(workers) >= n, sockets  # the worker processes (the nannies run here)
+        addresses = {a for socks in sockets.values() for a, _ in socks}
+        assert addresses == {"127.0.0.1"}, sockets
 
 
 class Cluster:

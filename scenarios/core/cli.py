@@ -2,7 +2,10 @@
 
 Bad input ends with exit status 2 and one line on stderr, checked before any work starts; a run
 stopped by Ctrl-C, SIGTERM or SIGHUP ends as ``interrupted`` with its outputs written, and exit
-status 130 (128 + SIGINT).
+status 130 (128 + SIGINT), however many signals came: the first one ends the run, the later
+ones are ignored (:func:`handle_termination`). The last line says which files were written,
+and only those. An output that could not be written (a full disk, a failed recording) is one
+line on stderr and exit status 1.
 """
 
 from __future__ import annotations
@@ -19,8 +22,9 @@ from controllers.depth import ConstantDepth, PerturbedDepth, ScaledDepth
 from controllers.errors import ConfigurationError, IBVSError
 from controllers.ibvs import ConstantGain, InteractionChoice
 from controllers.sensors import check_noise
+from scenarios.core.outputs import OutputWriteError, check_name
 from scenarios.core.plan import RunOptions, make_plan
-from scenarios.core.runner import DEFAULT_OUT, execute
+from scenarios.core.runner import DEFAULT_OUT, STOP, execute
 from scenarios.core.scenario import Scenario
 
 
@@ -202,15 +206,48 @@ def _sinks(args: argparse.Namespace):
     return rerun_sinks(args) if hasattr(args, "serve") else None
 
 
-def _terminate(signum, frame):  # a signal ends the run like Ctrl-C: outputs written
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+#: the signals that end a run like Ctrl-C
+TERMINATING = tuple(
+    s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None
+)
+_received: list[str] = []  # the signal that ended this process's run, once one has
 
 
-def handle_termination() -> None:
-    """SIGTERM and SIGHUP (``timeout``, ``docker stop``, a closed terminal) as Ctrl-C."""
-    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-        if sig is not None:
-            signal.signal(sig, _terminate)
+def _terminate(signum, frame):
+    """The first SIGINT/SIGTERM/SIGHUP ends the run like Ctrl-C (its outputs written): a run
+    in progress answers it at its next step (scenarios.core.runner.STOP), anything else gets a
+    KeyboardInterrupt now. Every later one is ignored until the process ends, so the wind-down
+    (the recorder's close, the commit) completes, and the exit status stays 130 even during
+    the interpreter's exit."""
+    for sig in TERMINATING:
+        signal.signal(sig, signal.SIG_IGN)
+    name = signal.Signals(signum).name
+    _received.append(name)
+    if not STOP.request(name):
+        raise KeyboardInterrupt(name)
+
+
+def handle_termination() -> dict:
+    """SIGINT, SIGTERM and SIGHUP (Ctrl-C, ``timeout``, ``docker stop``, a closed terminal)
+    end the run as Ctrl-C does, once (:func:`_terminate`); the handlers that were in place."""
+    _received.clear()
+    STOP.take()
+    return {sig: signal.signal(sig, _terminate) for sig in TERMINATING}
+
+
+def interrupted_line(prog: str, written: Sequence[Path], out: Path, failed: str | None) -> str:
+    """The one line of an interrupted command: the signal, the files written (those that
+    exist), what failed."""
+    why = f" ({_received[0]})" if _received else ""
+    there = [str(p) for p in written if Path(p).exists()]
+    said = (
+        f"written: {', '.join(there)}"
+        if there
+        else f"nothing written (the outputs in {out} are as they were)"
+    )
+    return f"{prog}: interrupted{why}; {said}" + (
+        f"; the recording failed: {failed}" if failed else ""
+    )
 
 
 def run_scenarios(
@@ -221,21 +258,39 @@ def run_scenarios(
     try:
         opts = options_from_args(args)
         plans = [make_plan(apply_overrides(s, args), opts) for s in scenarios]
+        for plan in plans:
+            check_name(opts.out, plan.name)
     except ConfigurationError as exc:
         parser.error(str(exc))
     except IBVSError as exc:  # e.g. RenderingUnavailableError: its name says what is missing
         parser.error(f"{type(exc).__name__}: {exc}")
-    handle_termination()
+    previous = handle_termination()
+    written: list[Path] = []
+    try:
+        return _run_plans(parser, plans, opts, args, written)
+    except KeyboardInterrupt as exc:
+        written += getattr(exc, "written", ())
+        failed = getattr(exc, "recording_error", None)
+        print(interrupted_line(parser.prog, written, opts.out, failed), file=sys.stderr)
+        return 130
+    finally:
+        if not _received:  # an interrupted process keeps ignoring them until it ends
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+
+def _run_plans(parser, plans, opts: RunOptions, args, written: list[Path]) -> int:
     recordings = []
     for plan in plans:
         try:
             res = execute(plan, opts)
+        except OutputWriteError as exc:  # a full disk, a failed recording: say what was written
+            print(f"{parser.prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
         except IBVSError as exc:  # bad set-up (e.g. an unreachable pose): say it, no traceback
             print(f"{parser.prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 2
-        except KeyboardInterrupt:
-            print(f"{parser.prog}: interrupted; outputs written to {opts.out}", file=sys.stderr)
-            return 130
+        written += [p for p in (res.json_path, res.rrd_path) if p is not None]
         print(f"   → {res.json_path}" + (f", {res.rrd_path}" if res.rrd_path else ""))
         if res.rrd_path is not None:
             recordings.append(str(res.rrd_path))

@@ -41,6 +41,11 @@ from scenarios.core.scenario import Scenario
 if TYPE_CHECKING:
     from scenarios.core.scenario_file import Table
 
+#: Each coordinate's bound: eye_m within 10 m of the robot's base (the world origin), the start
+#: within 2 m (the Panda's workspace is under 2 m across) and a half-turn (θu) of the desired pose.
+EYE_BOUND_M, START_BOUND_MM, START_BOUND_DEG = 10.0, 2000.0, 180.0
+_PITCH = "a number in (-90, 90) (degrees; straight down or up has no image up)"
+
 #: [target] kind → its keys.
 TARGET_KEYS = {
     "paper": ("kind", "case"),
@@ -117,14 +122,13 @@ def _build(t: Table, make: Callable):
 
 
 def read_desired(top: Table) -> np.ndarray:
-    """[desired] eye_m (m), pitch_deg (degrees) → T_world_cam_star, the desired camera pose
-    (:func:`sim.scene.default_T_world_cam`)."""
+    """[desired] eye_m (m), pitch_deg (°) → the desired pose (sim.scene.default_T_world_cam)."""
     from sim.scene import DEFAULT_CAMERA_EYE, DEFAULT_CAMERA_PITCH_DEG, default_T_world_cam
 
     t = top.table("desired", ("eye_m", "pitch_deg"))
-    eye = t.numbers("eye_m", 3, tuple(float(v) for v in DEFAULT_CAMERA_EYE))
-    pitch = t.number("pitch_deg", DEFAULT_CAMERA_PITCH_DEG, is_finite, "a finite number (degrees)")
-    return default_T_world_cam(np.array(eye), pitch)
+    eye = t.bounded("eye_m", 3, EYE_BOUND_M, "m, world frame", tuple(DEFAULT_CAMERA_EYE.tolist()))
+    pitch = t.number("pitch_deg", DEFAULT_CAMERA_PITCH_DEG, lambda v: -90 < v < 90, _PITCH)
+    return _build(t, lambda: default_T_world_cam(np.array(eye), pitch))
 
 
 def planar_pose(distance: float, theta: float = 0.0, phi: float = 0.0, roll: float = 0.0):
@@ -287,9 +291,11 @@ def read_start(top: Table) -> dict:
     t = top.table("start", ("translation_mm", "rotation_deg"))
     out = {}
     if t.has("translation_mm"):
-        out["initial_translation"] = tuple(v / 1000.0 for v in t.numbers("translation_mm", 3))
+        mm = t.bounded("translation_mm", 3, START_BOUND_MM, "mm, the desired optical frame")
+        out["initial_translation"] = tuple(v / 1000.0 for v in mm)
     if t.has("rotation_deg"):
-        out["initial_rotation"] = tuple(math.radians(v) for v in t.numbers("rotation_deg", 3))
+        deg = t.bounded("rotation_deg", 3, START_BOUND_DEG, "degrees, θu, desired optical frame")
+        out["initial_rotation"] = tuple(math.radians(v) for v in deg)
     return out
 
 

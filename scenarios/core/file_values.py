@@ -56,9 +56,12 @@ def as_string(v) -> str:
     return v
 
 
-def as_stem(v) -> str:
-    """``v`` as a file-name stem: a non-empty string of letters, digits, ``_``, ``-`` and ``.``."""
-    if not isinstance(v, str) or not v or not all(c.isalnum() or c in "_-." for c in v):
+def as_stem(v, max_length: int) -> str:
+    """``v`` as a file-name stem: a non-empty string of at most ``max_length`` letters, digits,
+    ``_``, ``-`` and ``.``."""
+    if not isinstance(v, str) or not 0 < len(v) <= max_length:
+        raise InvalidValue
+    if not all(c.isalnum() or c in "_-." for c in v):
         raise InvalidValue
     return v
 

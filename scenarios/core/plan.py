@@ -53,6 +53,38 @@ class RunOptions:
     quiet: bool = True
     sinks: object | None = None
 
+    def __post_init__(self) -> None:
+        """Every option checked when the options are made (a ConfigurationError naming it),
+        not when a run first uses it."""
+        import os
+
+        from controllers.errors import InvalidInputError
+        from controllers.interaction import as_integer
+
+        try:
+            if self.out is not None and (
+                not isinstance(self.out, str | os.PathLike) or str(self.out) == ""
+            ):
+                raise ConfigurationError(f"out must name a folder (a path), got {self.out!r}")
+            if self.steps is not None:
+                as_integer(self.steps, "steps", 1)
+            as_integer(self.seed, "seed", 0)
+            as_integer(self.image_every, "image_every", 1)
+            if self.noise_px is not None:
+                check_noise(self.noise_px)
+        except InvalidInputError as exc:
+            raise ConfigurationError(f"RunOptions: {exc}") from None
+        for key in ("ideal_features", "record", "record_threaded", "quiet"):
+            if not isinstance(getattr(self, key), bool | np.bool_):
+                raise ConfigurationError(f"{key} must be True or False, got {getattr(self, key)!r}")
+        if self.sinks is not None:
+            from scenarios.recording.sinks import RerunSinks  # rerun only when streaming
+
+            if not isinstance(self.sinks, RerunSinks):
+                raise ConfigurationError(
+                    f"sinks must be a scenarios.recording.RerunSinks or None, got {self.sinks!r}"
+                )
+
 
 @dataclass(frozen=True, eq=False)
 class RunPlan:
@@ -169,24 +201,10 @@ def refuse_unhonoured(scn: Scenario) -> None:
         )
 
 
-def _is_int(v) -> bool:
-    return isinstance(v, int | np.integer) and not isinstance(v, bool)
-
-
 def check_options(opts: RunOptions) -> int | None:
-    """Validate the options before anything is built; returns the step override."""
+    """The step override of valid options (RunOptions checks itself when made)."""
     if not isinstance(opts, RunOptions):
         raise ConfigurationError(f"options must be a RunOptions, got {opts!r}")
-    if opts.steps is not None and (not _is_int(opts.steps) or opts.steps < 1):
-        raise ConfigurationError(f"steps must be an integer ≥ 1, got {opts.steps!r}")
-    if not _is_int(opts.image_every) or opts.image_every < 1:
-        raise ConfigurationError(f"image_every must be an integer ≥ 1, got {opts.image_every!r}")
-    if not _is_int(opts.seed) or opts.seed < 0:
-        raise ConfigurationError(f"seed must be an integer ≥ 0, got {opts.seed!r}")
-    if opts.noise_px is not None:
-        check_noise(opts.noise_px)
-    if opts.out is not None and str(opts.out) == "":
-        raise ConfigurationError("out must name a folder, got an empty path")
     return None if opts.steps is None else int(opts.steps)
 
 

@@ -24,17 +24,28 @@ import numpy as np
 
 from controllers.arrays import readonly
 from controllers.depth import as_depth_source
-from controllers.errors import ConfigurationError
+from controllers.errors import ConfigurationError, InvalidInputError
+from controllers.estimation import ExplorationPlan
 from controllers.ibvs import ConstantGain, Gain, InteractionChoice, LawConfig, TwistLimit, as_gain
+from controllers.interaction import as_integer, as_real, as_real_number, check_scale
 from controllers.kinematics import DLSConfig
 from controllers.lie import as_transform
 from controllers.outcome import Outcome, OutcomeCriteria, OutcomeRule
-from controllers.sensors import check_noise
+from controllers.sensors import FaultConfig, check_noise
+from sim.free_camera import INTEGRATORS
 from sim.scene import CameraConfig
 from sim.targets import Target
 
 WORLDS = ("panda", "free_camera")
 FEATURES = ("rendered", "ideal")
+
+
+def _configured(convert, *args):
+    """A house converter's answer; its refusal as the ConfigurationError of a scenario field."""
+    try:
+        return convert(*args)
+    except InvalidInputError as exc:
+        raise ConfigurationError(str(exc)) from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,6 +97,10 @@ class Scenario:
     faults: object = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not isinstance(self.description, str):
+            raise ConfigurationError(
+                f"name and description must be text, got {self.name!r}, {self.description!r}"
+            )
         if not self.name or not all(c.isalnum() or c in "_-." for c in self.name):
             raise ConfigurationError(
                 f"scenario name must be a non-empty file-name stem (letters, digits, _ - .), "
@@ -111,21 +126,48 @@ class Scenario:
             ("intrinsics_factors", 4),
             ("rendered_tolerance", 4),
         ):
-            vals = tuple(float(v) for v in getattr(self, key))
-            if len(vals) != size or not all(math.isfinite(v) for v in vals):
+            vals = _configured(as_real, getattr(self, key), key)
+            if vals.shape != (size,) or not np.all(np.isfinite(vals)):
                 raise ConfigurationError(f"{key} must be {size} finite numbers, got {vals}")
-            object.__setattr__(self, key, vals)
+            object.__setattr__(self, key, tuple(vals.tolist()))
         if not all(f > 0 for f in self.intrinsics_factors):
             raise ConfigurationError(
                 f"intrinsics_factors must be > 0, got {self.intrinsics_factors}"
             )
+        check_scale(self.intrinsics_factors, "an intrinsics factor")
         object.__setattr__(self, "noise_px", check_noise(self.noise_px))
-        if not (math.isfinite(self.control_period) and self.control_period > 0):
+        period = _configured(as_real_number, self.control_period, "control_period")
+        if not (math.isfinite(period) and period > 0):
             raise ConfigurationError(f"control_period must be > 0 s, got {self.control_period}")
-        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
-            raise ConfigurationError(f"steps must be an integer ≥ 1, got {self.steps!r}")
+        object.__setattr__(self, "control_period", period)
+        object.__setattr__(self, "steps", _configured(as_integer, self.steps, "steps", 1))
         if self.expected is not None and not isinstance(self.expected, Outcome):
             raise ConfigurationError(f"expected must be an Outcome or None, got {self.expected!r}")
+        self._check_parts()
+
+    def _check_parts(self) -> None:
+        """The fields that are objects of their own: of their type, refused now rather than
+        failing inside the run."""
+        for key, kind in (
+            ("camera", CameraConfig),
+            ("criteria", OutcomeCriteria),
+            ("dls", DLSConfig),
+        ):
+            if not isinstance(getattr(self, key), kind):
+                raise ConfigurationError(
+                    f"{key} must be a {kind.__name__}, got {getattr(self, key)!r}"
+                )
+        for key, kind in (("estimation", ExplorationPlan), ("faults", FaultConfig)):
+            value = getattr(self, key)
+            if value is not None and not isinstance(value, kind):
+                raise ConfigurationError(f"{key} must be a {kind.__name__} or None, got {value!r}")
+        for key in ("hold_convergence",):
+            if not isinstance(getattr(self, key), bool | np.bool_):
+                raise ConfigurationError(f"{key} must be True or False, got {getattr(self, key)!r}")
+        if not isinstance(self.integrator, str) or self.integrator not in INTEGRATORS:
+            raise ConfigurationError(
+                f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}"
+            )
 
     @classmethod
     def from_points(cls, name: str, points_camera, depth, **fields) -> Scenario:
@@ -136,7 +178,7 @@ class Scenario:
         from controllers.lie import invert
         from sim.scene import default_T_world_cam
 
-        target = Target.from_camera_points(np.asarray(points_camera, dtype=float), name=name)
+        target = Target.from_camera_points(as_real(points_camera, "points_camera"), name=name)
         T_world_cam_star = default_T_world_cam()
         return cls(
             name=name,

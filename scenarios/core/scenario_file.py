@@ -1,16 +1,18 @@
 """Scenario files: a :class:`scenarios.core.scenario.Scenario` written as a TOML file.
 
-Read with the standard library's ``tomllib`` and validated key by key before anything is
+Read with the standard library's ``tomllib`` (a regular file of at most 1 MiB,
+:data:`MAX_FILE_BYTES`, checked before it is read) and validated key by key before anything is
 built: an unknown section or key, a wrong type or an out-of-range value raises
 :class:`controllers.errors.ConfigurationError` with one line that starts with the file name and
 names the key, the value and what was expected, e.g.
 ``cases/x.toml: law.gain = -1: expected a number > 0 or a table {lambda_0, lambda_inf, slope}``.
 
-Top level: ``name`` (required; the output file stem), ``description``, ``world`` (``"panda"`` |
-``"free_camera"``), ``features`` (``"rendered"`` | ``"ideal"``; the free camera: ideal only),
-``steps``, ``control_period_s``, ``expected`` (an outcome value; absent: no claim),
-``integrator`` (free camera: ``"exp"`` | ``"first_order"``). Sections (all optional but
-``[target]`` and ``[depth]``; an absent key takes the :class:`Scenario` default):
+Top level: ``name`` (required; the output file stem, ≤ 100 characters), ``description``,
+``world`` (``"panda"`` | ``"free_camera"``), ``features`` (``"rendered"`` | ``"ideal"``; the
+free camera: ideal only), ``steps``, ``control_period_s`` (in [0.001, 1] s), ``expected`` (an
+outcome value; absent: no claim), ``integrator`` (free camera: ``"exp"`` | ``"first_order"``).
+Sections (all optional but ``[target]`` and ``[depth]``; an absent key takes the
+:class:`Scenario` default):
 
 * ``[camera]`` width_px, height_px, fovy_deg (a paper target: the layout's camera by default);
 * ``[target]`` kind = ``"paper"`` (case = stable | unstable: the paper's 6 points as posts at the
@@ -46,6 +48,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -79,13 +83,14 @@ from scenarios.core.file_values import (
     as_stem,
     as_string,
     as_vector,
-    is_positive,
 )
 from scenarios.core.paths import CASES_DIR
 from scenarios.core.scenario import FEATURES, WORLDS, Scenario
 
 __all__ = [
     "CASES_DIR",
+    "MAX_FILE_BYTES",
+    "MAX_NAME_LENGTH",
     "Table",
     "case_path",
     "load_case",
@@ -95,6 +100,21 @@ __all__ = [
     "show_toml_value",
 ]
 
+#: The largest scenario file read (bytes, 1 MiB; the committed ones are under 3 KB). A larger
+#: file, or one that is not a regular file (a FIFO, a device, a directory), is refused before
+#: a byte of it is read.
+MAX_FILE_BYTES = 1 << 20
+#: The longest scenario name (characters): it names the output files and their lock.
+MAX_NAME_LENGTH = 100
+#: The longest value shown in a message (characters; a longer one is cut with "…").
+_SHOWN = 120
+_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
 _REQUIRED = object()
 _SECTIONS = (
     "camera",
@@ -133,12 +153,11 @@ def load_case(name: str) -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate one scenario file (errors: ConfigurationError, one line)."""
+    """Read and validate one scenario file (errors: ConfigurationError, one line): a regular
+    file of at most :data:`MAX_FILE_BYTES`, UTF-8, TOML."""
     source = str(path)
     try:
-        text = Path(path).read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ConfigurationError(f"{source}: cannot read the file: {exc.strerror}") from None
+        text = _read_bytes(path, source).decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigurationError(f"{source}: not UTF-8 text: {exc.reason}") from None
     try:
@@ -146,7 +165,50 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         msg = " ".join(str(exc).split())
         raise ConfigurationError(f"{source}: TOML syntax error: {msg}") from None
-    return scenario_from_dict(data, source)
+    except RecursionError:
+        raise ConfigurationError(
+            f"{source}: TOML nested too deeply (arrays or inline tables within each other)"
+        ) from None
+    try:
+        return scenario_from_dict(data, source)
+    except RecursionError:  # a value nested deeply enough to exhaust the validation's stack
+        raise ConfigurationError(f"{source}: TOML nested too deeply") from None
+
+
+def _read_bytes(path: str | Path, source: str) -> bytes:
+    """The bytes of a regular file of at most MAX_FILE_BYTES. Opened without blocking (a FIFO
+    with no writer would block ``open``) and checked with ``fstat`` on the open file (no race
+    between the check and the read); at most MAX_FILE_BYTES + 1 bytes are ever read."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        why = exc.strerror if isinstance(exc, OSError) else str(exc)
+        raise ConfigurationError(f"{source}: cannot read the file: {why}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = next((name for test, name in _KINDS if test(st.st_mode)), "a special file")
+            raise ConfigurationError(f"{source}: not a regular file ({kind})")
+        if st.st_size > MAX_FILE_BYTES:
+            raise _too_large(source, st.st_size)
+        chunks, size = [], 0
+        while size <= MAX_FILE_BYTES and (chunk := os.read(fd, MAX_FILE_BYTES + 1 - size)):
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise ConfigurationError(f"{source}: cannot read the file: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+    data = b"".join(chunks)
+    if len(data) > MAX_FILE_BYTES:  # it grew after fstat
+        raise _too_large(source, len(data))
+    return data
+
+
+def _too_large(source: str, size: int) -> ConfigurationError:
+    return ConfigurationError(
+        f"{source}: {size} bytes: a scenario file is at most {MAX_FILE_BYTES} bytes (1 MiB)"
+    )
 
 
 # --- reading tables --------------------------------------------------------------------------
@@ -193,6 +255,8 @@ class Table:
                 f"{self.source}: {self.path(key)}: missing; expected {expected}"
             )
         value = show_toml_value(self.data[key])
+        if len(value) > _SHOWN:
+            value = value[: _SHOWN - 1] + "…"
         return ConfigurationError(f"{self.source}: {self.path(key)} = {value}: expected {expected}")
 
     def has(self, key: str) -> bool:
@@ -226,6 +290,12 @@ class Table:
         expected = f"a list of {size} {what or 'finite numbers'}"
         return self.take(key, lambda v: as_vector(v, size, ok), expected, default)
 
+    def bounded(self, key: str, size: int, bound: float, unit: str, default=_REQUIRED):
+        """``key`` as a tuple of ``size`` numbers, each in [−``bound``, ``bound``] (``unit``:
+        how the message names their unit and frame)."""
+        what = f"numbers in [{-bound:g}, {bound:g}] ({unit})"
+        return self.numbers(key, size, default, lambda v: -bound <= v <= bound, what)
+
     def table(self, key: str, keys: Sequence[str] | None) -> Table:
         """The sub-table ``key`` (absent: empty) with its ``keys`` (None: accept any)."""
         value = self.data.get(key, {})
@@ -237,6 +307,15 @@ class Table:
 # --- the file --------------------------------------------------------------------------------
 def scenario_from_dict(data: dict, source: str) -> Scenario:
     """Validate the parsed file ``data`` (``source``: its name in the messages) → Scenario."""
+    try:
+        return _scenario(data, source)
+    except ConfigurationError:
+        raise
+    except IBVSError as exc:  # a model's own refusal, e.g. a constant depth of 1e300 m
+        raise ConfigurationError(f"{source}: {exc}") from None
+
+
+def _scenario(data: dict, source: str) -> Scenario:
     top = Table(data, "", source, (*_TOP_KEYS, *_SECTIONS))
     fields = _header(top)
     T_world_cam_star = read_desired(top)
@@ -278,17 +357,20 @@ def _header(top: Table) -> dict:
     features = top.choice("features", FEATURES, "ideal" if world == "free_camera" else "rendered")
     if world == "free_camera" and features != "ideal":
         raise top.error("features", '"ideal" (the free camera has ideal features only)')
+    stem = f"a non-empty file-name stem of at most {MAX_NAME_LENGTH} characters"
     out = {
-        "name": top.take("name", as_stem, "a non-empty file-name stem (letters, digits, _ - .)"),
+        "name": top.take(
+            "name", lambda v: as_stem(v, MAX_NAME_LENGTH), f"{stem} (letters, digits, _ - .)"
+        ),
         "description": top.take("description", as_string, "a string", ""),
         "world": world,
         "features": features,
     }
     if top.has("steps"):
         out["steps"] = top.take("steps", lambda v: as_integer(v, 1), "an integer ≥ 1")
-    if top.has("control_period_s"):
+    if top.has("control_period_s"):  # a servo loop's: from 1 kHz to 1 Hz
         out["control_period"] = top.number(
-            "control_period_s", ok=is_positive, expected="a number > 0"
+            "control_period_s", ok=lambda v: 1e-3 <= v <= 1, expected="a number in [0.001, 1] (s)"
         )
     if top.has("integrator"):
         if world != "free_camera":

@@ -4,7 +4,9 @@ hands over a :class:`StepLog`; a :class:`RecorderSetup` fixes what is known befo
 The wrist image is logged every ``image_every`` steps (JPEG), the trails and the camera's path
 every :data:`TRAIL_EVERY`, the rest every step, all by one :class:`~.sinks.Worker` in the order
 handed over; :meth:`Recorder.close` (also on an exception or Ctrl-C, via the context manager)
-drains it, logs the events only known at the end at their own steps and flushes the file.
+drains it, logs the events only known at the end at their own steps and flushes the file, then
+the other sinks (:mod:`.streams`: one stream per sink, every wait bounded, a failed sink a
+RecordingError naming it).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import cv2
 import numpy as np
 import rerun as rr
 
-from controllers.errors import ConfigurationError
+from controllers.errors import ConfigurationError, RecordingError
 from scenarios.core import palette as fg
 from scenarios.recording.events import LEVELS, Ending, Event, as_step, run_events
 from scenarios.recording.lab import Shape, log_scene, quat_xyzw, robot_links
@@ -34,6 +36,7 @@ from scenarios.recording.layout import (
 )
 from scenarios.recording.meshes import MeshPart
 from scenarios.recording.sinks import RRD_ONLY, RerunSinks, Worker
+from scenarios.recording.streams import Streams
 
 TRAIL_EVERY = 5  # steps between updates of the image trails and the camera's path
 TRAIL_VERTICES = 120  # at most this many vertices per trail polyline (and the camera's path)
@@ -134,9 +137,7 @@ class Recorder:
         self._buf: dict[str, list] = defaultdict(list)
         self._image_every = int(image_every)
         bp = blueprint(setup.world, setup.eigenvalues, setup.estimation)
-        self._rec = rr.RecordingStream(app_id)
-        self._rec.set_sinks(*sinks.sinks(path), default_blueprint=bp)
-        self._rec.send_recording_name(recording_name or path.stem)
+        self._rec = Streams(app_id, sinks.targets(path), bp, recording_name or path.stem)
         self._log_static()
         self._log_opening()
         self._worker = Worker(threaded)
@@ -354,11 +355,14 @@ class Recorder:
     def close(self, summary_text: str | None = None, outcome: Ending | None = None) -> None:
         """Drain the queue, log the events known only at the end at their own steps (closest
         approach, left the goal, the outcome at ``begin_servo``'s step + ``outcome.step``) and
-        the final summary at the outcome's step, then flush the file (idempotent)."""
+        the final summary at the outcome's step, then flush and close every sink, the .rrd file
+        first (idempotent). Every wait is bounded and answers signals: a sink that failed or did
+        not answer in time is a :class:`~controllers.errors.RecordingError` naming it
+        (:mod:`.streams`), raised after the others were closed."""
         if self._closed:
             return
         self._closed = True
-        error = self._worker.join()
+        error = self._worker.join()  # bounded: a worker that does not finish is an error
         if error is None:
             self._send_columns()
             if self._trail:
@@ -371,8 +375,11 @@ class Recorder:
             if summary_text is not None:
                 self._at(end)
                 self._summary(summary_text)
-        self._rec.flush()
-        self._rec.disconnect()
+        try:
+            self._rec.close()  # the files first, then the viewers; every wait bounded
+        except RecordingError:
+            if error is None:
+                raise
         if error is not None:
             raise error
 

@@ -43,9 +43,7 @@ def run_chunk(spec: StudySpec, k: int, start: int, stop: int) -> pa.Table:
     for i in set(range(len(rows))) - set(free):
         out[i] = _panda_row(spec, rows[i], problems[i])
     for idx in _groups(rows, problems, free):
-        for i, res in zip(
-            idx, _free_rows(spec, [rows[i] for i in idx], [problems[i] for i in idx])
-        ):
+        for i, res in zip(idx, free_rows(spec, [rows[i] for i in idx], [problems[i] for i in idx])):
             out[i] = res
     for i, r in enumerate(rows):
         out[i] = {**strict(r), "chunk": k, **out[i]}
@@ -84,10 +82,10 @@ _EMPTY = {
 }
 
 
-def _free_rows(spec: StudySpec, rows: list[dict], probs: list[Problem]) -> list[dict]:
+def free_rows(spec: StudySpec, rows: list[dict], probs: list[Problem]) -> list[dict]:
     """One servo_batch call for a group of free-camera runs that share the batch's scalars."""
     r0 = rows[0]
-    scn = replace(spec.scenario_for("free_camera"), intrinsics_factors=_intrinsics_factors(r0))
+    scn = replace(spec.scenario_for("free_camera"), intrinsics_factors=intrinsics_factors(r0))
     K, K_hat = scn.camera.intrinsics, estimated_intrinsics(scn)
     ok = [i for i, p in enumerate(probs) if p.invalid is None]
     result = [
@@ -107,9 +105,7 @@ def _free_rows(spec: StudySpec, rows: list[dict], probs: list[Problem]) -> list[
         depth_ratio=gamma, noise_px=float(r0["noise_px"]),
         seeds=np.array([rows[i]["seed"] for i in ok]),
     )  # fmt: skip
-    p_star, _ = project_to_pixels(X, K.K)
-    z = X[..., 2]
-    pred = predict_batch_at(equilibrium_from_pixels(p_star, z, gamma * z, K.K, K_hat.K))
+    pred = goal_prediction(X, gamma, K, K_hat)
     rh, margin = pred.routh_hurwitz, pred.margin  # None when K̂ ≠ K
     share = (time.perf_counter() - t0) / len(ok)
     for j, i in enumerate(ok):
@@ -132,27 +128,32 @@ def _free_rows(spec: StudySpec, rows: list[dict], probs: list[Problem]) -> list[
     return result
 
 
-def _intrinsics_factors(row: dict) -> tuple[float, float, float, float]:
+def goal_prediction(X: np.ndarray, gamma: np.ndarray, K, K_hat):
+    """The local prediction at s* (batched: X (b, n, 3), γ (b, n)) of the true intrinsics K and
+    the estimated K̂ (:func:`controllers.stability.predict_batch_at`)."""
+    p_star, _ = project_to_pixels(X, K.K)
+    z = X[..., 2]
+    return predict_batch_at(equilibrium_from_pixels(p_star, z, gamma * z, K.K, K_hat.K))
+
+
+def intrinsics_factors(row: dict) -> tuple[float, float, float, float]:
     """K̂'s factors (fx, fy, cx, cy) of a row: fx and fy × (1 + intrinsics_error)."""
     f = 1.0 + float(row["intrinsics_error"])
     return (f, f, 1.0, 1.0)
 
 
-def _panda_row(spec: StudySpec, row: dict, prob: Problem) -> dict:
-    """One Panda run through scenarios.core.runner.run (ideal or rendered features)."""
+def panda_scenario(spec: StudySpec, row: dict, prob: Problem):
+    """The Panda scenario of one run: the base in the row's world with its layout, γ, L̂, λ,
+    start pose, noise and K̂."""
     from sim.targets import Target  # the free-camera workers never import the MuJoCo world
 
-    world = str(row["world"])
-    base = spec.scenario_for(world)
-    empty = {**_EMPTY, "n_points": len(prob.X)}
-    if prob.invalid is not None:
-        return {**empty, "outcome": Outcome.LAW_UNDEFINED.value}
+    base = spec.scenario_for(str(row["world"]))
     changes = {}
     if int(row["layout_points"]) > 0:
         target = Target.from_camera_points(prob.X, name="study_layout")
         changes["target"] = target
         changes["T_world_target"] = base.T_world_cam_star @ invert(target.T_target_cam_reference)
-    scn = replace(
+    return replace(
         base,
         depth=PerturbedDepth(tuple(float(g) - 1.0 for g in prob.gamma)),
         choice=InteractionChoice.parse(str(row["interaction"])),
@@ -160,10 +161,19 @@ def _panda_row(spec: StudySpec, row: dict, prob: Problem) -> dict:
         initial_translation=tuple(float(v) for v in prob.T0[:3, 3]),
         initial_rotation=tuple(float(v) for v in so3_log(prob.T0[:3, :3])),
         noise_px=float(row["noise_px"]),
-        intrinsics_factors=_intrinsics_factors(row),
+        intrinsics_factors=intrinsics_factors(row),
         expected=None,
         **changes,
     )
+
+
+def _panda_row(spec: StudySpec, row: dict, prob: Problem) -> dict:
+    """One Panda run through scenarios.core.runner.run (ideal or rendered features)."""
+    world = str(row["world"])
+    empty = {**_EMPTY, "n_points": len(prob.X)}
+    if prob.invalid is not None:
+        return {**empty, "outcome": Outcome.LAW_UNDEFINED.value}
+    scn = panda_scenario(spec, row, prob)
     opts = RunOptions(seed=int(row["seed"]), ideal_features=world == "panda_ideal", record=False)
     t0 = time.perf_counter()
     try:

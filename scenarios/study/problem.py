@@ -5,7 +5,9 @@ order: the random layout, the rotation axis, the translation direction, ε (n), 
 
 * the points X (n, 3) in the desired camera frame (m): the base target's, or a random layout
   (pixels uniform in the central 70 % of the image, depths U(0.85, 1.15) × the base's mean
-  depth, redrawn until the points are ≥ 20 px apart and L(s*, z) is well conditioned);
+  depth, redrawn until the points are ≥ 20 px apart and L(s*, z) is well conditioned: at most
+  1000 draws, a run without a layout is ``law_undefined``; at load, a layout size found in
+  fewer than 5 % of the draws is refused);
 * γ = ẑ/Z per point (ẑ* = γ z*; CURRENT / MEAN use ẑ(t) = γ ⊙ Z(t)): ``uniform`` 1 + ε_i,
   ε_i ~ U(−ρ, ρ); ``planar``: Ẑ_i = d/(n̂ᵀm_i) for the best-fit plane (n, d) of the true
   points with n̂ = n turned by α about a random axis ⊥ n (§IV-A); ``scale`` 1 + c; ``base``
@@ -54,32 +56,51 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def random_layout(spec: StudySpec, n: int, rng: np.random.Generator) -> np.ndarray:
-    """n points (n, 3) in the desired camera frame (see the module docstring)."""
+#: the draws a run makes to find its random layout (the share of draws that succeed is checked
+#: at load: :mod:`scenarios.study.probe`)
+LAYOUT_DRAWS = 1000
+#: the smallest distance between two points of a random layout (px)
+LAYOUT_MIN_PX = 20.0
+
+
+def draw_layout(spec: StudySpec, n: int, rng: np.random.Generator) -> tuple[np.ndarray, bool]:
+    """One draw of n points (n, 3) in the desired camera frame, and whether it is a layout (≥
+    LAYOUT_MIN_PX apart, L(s*, z) well conditioned)."""
     cam = spec.base.camera
     K = cam.intrinsics.K
     zbar = float(base_points(spec)[:, 2].mean())
-    for _ in range(1000):
-        px = np.c_[rng.uniform(0.15, 0.85, n) * cam.width, rng.uniform(0.15, 0.85, n) * cam.height]
-        Z = zbar * rng.uniform(0.85, 1.15, n)
-        d = np.linalg.norm(px[:, None] - px[None], axis=-1) + 1e9 * np.eye(n)
-        m = np.c_[(px - K[:2, 2]) / np.diag(K)[:2], np.ones(n)]
-        if d.min() >= 20.0 and np.linalg.cond(interaction_matrix(m[:, :2], Z)) < 1e3:
-            return Z[:, None] * m
-    raise ConfigurationError(f"no well-conditioned layout of {n} points in 1000 draws")
+    px = np.c_[rng.uniform(0.15, 0.85, n) * cam.width, rng.uniform(0.15, 0.85, n) * cam.height]
+    Z = zbar * rng.uniform(0.85, 1.15, n)
+    d = np.linalg.norm(px[:, None] - px[None], axis=-1) + 1e9 * np.eye(n)
+    m = np.c_[(px - K[:2, 2]) / np.diag(K)[:2], np.ones(n)]
+    ok = d.min() >= LAYOUT_MIN_PX and np.linalg.cond(interaction_matrix(m[:, :2], Z)) < 1e3
+    return Z[:, None] * m, bool(ok)
+
+
+def random_layout(spec: StudySpec, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n points (n, 3) in the desired camera frame (see the module docstring);
+    ConfigurationError if no draw of LAYOUT_DRAWS is one."""
+    for _ in range(LAYOUT_DRAWS):
+        X, ok = draw_layout(spec, n, rng)
+        if ok:
+            return X
+    raise ConfigurationError(f"no well-conditioned layout of {n} points in {LAYOUT_DRAWS} draws")
 
 
 def problem(spec: StudySpec, row: dict, X_base: np.ndarray) -> Problem:
     """The geometry of one run from its factor values and seed (module docstring)."""
     rng = np.random.default_rng([int(row["seed"]), 2])
     n_layout = int(row["layout_points"])
-    X = X_base if n_layout == 0 else random_layout(spec, n_layout, rng)
+    invalid = None
+    try:
+        X = X_base if n_layout == 0 else random_layout(spec, n_layout, rng)
+    except ConfigurationError as exc:  # (rare: the share of good draws is checked at load)
+        X, invalid = draw_layout(spec, n_layout, rng)[0], str(exc)
     axis, direction = _unit(rng), _unit(rng)
     eps = rng.uniform(-1.0, 1.0, len(X))
     tilt_angle = rng.uniform(0.0, 2.0 * math.pi)
     z = X[:, 2]
     model, mag = row["depth_model"], float(row["depth_error"])
-    invalid = None
     if model == "uniform":
         gamma = 1.0 + mag * eps
     elif model == "scale":
@@ -90,6 +111,7 @@ def problem(spec: StudySpec, row: dict, X_base: np.ndarray) -> Problem:
         gamma = planar_gamma(X, math.radians(mag), tilt_angle)
     if not np.all(np.isfinite(gamma) & (gamma > 0)):
         invalid = f"the assumed depths are not all > 0 (γ = {np.round(gamma, 3).tolist()})"
+    if invalid is not None:
         gamma = np.ones(len(X))
     scn = spec.base
     R = _rot(np.array([0.0, 0.0, 1.0]), math.radians(float(row["roll_deg"])))

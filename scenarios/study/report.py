@@ -2,7 +2,9 @@
 
 Usage: uv run scenarios/study_report.py DIR [DIR ...] [--out REPORT_DIR] [--readme]
 
-For each data set DIR (written by scenarios/study.py) it writes into DIR/report/:
+For each data set DIR (written by scenarios/study.py) it writes into DIR/report/ (with
+``--out REPORT_DIR``: into REPORT_DIR, or REPORT_DIR/<study name>/ with several DIRs; a data
+set in a read-only folder needs it):
 
 * ``convergence.png``: P(converged) with Wilson 95 % intervals against the depth-error
   magnitude, one curve per L̂ (when the depth error varies);
@@ -17,6 +19,10 @@ For each data set DIR (written by scenarios/study.py) it writes into DIR/report/
 With several DIRs, ``--out`` (default out/studies/report) gets ``compare.png``: the
 convergence curves of every data set on one figure. ``--readme`` writes the headline findings
 into README.md (block "studies") and the long tables into docs/studies.md.
+
+Every part and the manifest are verified first (:func:`scenarios.study.dataset.read_dataset`):
+a foreign, duplicated, out-of-range or corrupt part, a corrupt manifest or a folder that cannot
+be written is refused in one line (exit status 2) before any file is written.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from pathlib import Path
 
 from controllers.errors import ConfigurationError
 from scenarios.core import palette
-from scenarios.core.cli import OneLineParser
+from scenarios.core.cli import OneLineParser, check_out_dir, out_dir
 from scenarios.core.readme_blocks import README, write_block
 from scenarios.study.figures import (
     figure_basins,
@@ -48,10 +54,11 @@ DOCS = README.parent / "docs" / "studies.md"
 SCRIPT = "scenarios/study_report.py"
 
 
-def report(folder: Path) -> tuple[Data, list[Path]]:
-    """Write DIR/report/ of one data set (the module docstring); (its data, the PNGs)."""
-    d = load(folder)
-    out = Path(folder) / "report"
+def report(folder: Path, out: Path | None = None, d: Data | None = None) -> tuple[Data, list[Path]]:
+    """Write the report of one data set into ``out`` (default DIR/report/; the module
+    docstring); (its data, the PNGs)."""
+    d = load(folder) if d is None else d
+    out = Path(folder) / "report" if out is None else Path(out)
     out.mkdir(parents=True, exist_ok=True)
     palette.style()
     pngs = [p for p in (
@@ -63,24 +70,69 @@ def report(folder: Path) -> tuple[Data, list[Path]]:
     return d, pngs
 
 
+#: where the comparison of several data sets goes without --out
+COMPARE_DIR = Path("out/studies/report")
+
+
+def destinations(dirs: list[Path], datas: list[Data], out: Path | None) -> list[Path]:
+    """The report folder of each data set (the module docstring), each checked writable
+    (ConfigurationError, one line, before anything is written)."""
+    if out is not None:
+        if len(dirs) == 1:
+            return [out]
+        names = [d.name for d in datas]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ConfigurationError(
+                f"--out {out}: the data sets share the name {twice[0]!r}: report them apart"
+            )
+        return [check_out_dir(out / n) for n in names]
+    dests = []
+    for folder in dirs:
+        dest = Path(folder) / "report"
+        try:
+            dests.append(check_out_dir(dest))
+        except ConfigurationError as exc:
+            raise ConfigurationError(
+                f"{folder}: its report cannot be written into {dest} ({exc}); give --out "
+                "REPORT_DIR (a writable folder)"
+            ) from None
+    return dests
+
+
 def main(argv=None) -> int:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("dirs", nargs="+", type=Path, metavar="DIR", help="study data sets")
-    p.add_argument("--out", type=Path, default=Path("out/studies/report"))
+    p.add_argument(
+        "--out",
+        type=out_dir,
+        default=None,
+        help="the report's folder (default: DIR/report; several DIRs: out/studies/report for "
+        "compare.png)",
+    )
     p.add_argument("--readme", action="store_true", help="write README and docs/studies.md")
     args = p.parse_args(argv)
     try:
         datas = [load(f) for f in args.dirs]
+        dests = destinations(args.dirs, datas, args.out)
+        compare = None
+        if len(datas) > 1:
+            compare = check_out_dir(COMPARE_DIR if args.out is None else args.out)
     except ConfigurationError as exc:
         p.error(str(exc))
-    for folder in args.dirs:
-        d, pngs = report(folder)
-        print(f"{d.name}: {d.n} runs → " + ", ".join(str(x) for x in pngs)
-              + f", {Path(folder) / 'report' / 'summary.md'}")  # fmt: skip
-    if len(datas) > 1:
-        print(f"comparison → {figure_compare(datas, args.out / 'compare.png')}")
-    if args.readme:
-        write_readme(datas)
+    try:
+        for folder, d, dest in zip(args.dirs, datas, dests):
+            _, pngs = report(folder, dest, d)
+            print(f"{d.name}: {d.n} runs → " + ", ".join(str(x) for x in pngs)
+                  + f", {dest / 'summary.md'}")  # fmt: skip
+        if compare is not None:
+            print(f"comparison → {figure_compare(datas, compare / 'compare.png')}")
+        if args.readme:
+            write_readme(datas)
+    except OSError as exc:
+        print(f"{p.prog}: error: cannot write the report: {type(exc).__name__}: "
+              f"{' '.join(str(exc).split())}", file=sys.stderr)  # fmt: skip
+        return 1
     return 0
 
 

@@ -31,25 +31,31 @@ Factors (name: meaning, unit; default):
   (``depth_error`` unused); default ``"uniform"``;
 * ``depth_error``: the magnitude above (ρ, degrees, c − 1); default 0;
 * ``interaction``: ``"desired"`` | ``"current"`` | ``"mean"`` L̂; ``gain``: λ (1/s);
-* ``roll_deg``: start rotation about the optical axis (°); ``rotation_deg``: a general start
-  rotation (°) about a random axis; ``translation_mm``: a start translation (mm) in a random
-  direction; ``distance_ratio``: the start camera at this × the desired distance to the
-  target's centroid (moved along the optical axis); all composed with the base's start;
-* ``layout_points``: 0 = the base target; n ≥ 4 = a seeded random layout of n points;
-* ``noise_px``: Gaussian pixel noise σ (px); ``intrinsics_error``: K̂ = K with fx, fy × (1 + e).
+* ``roll_deg``: start rotation about the optical axis (°, in [−360, 360]); ``rotation_deg``: a
+  general start rotation (°, in [0, 180]) about a random axis; ``translation_mm``: a start
+  translation (mm) in a random direction; ``distance_ratio``: the start camera at this × the
+  desired distance to the target's centroid (moved along the optical axis); all composed with
+  the base's start;
+* ``layout_points``: 0 = the base target; n in [4, 64] = a seeded random layout of n points (as
+  many as fit the base's camera: checked at load);
+* ``noise_px``: Gaussian pixel noise σ (px, at most MAX_PIXEL_LENGTH = 10⁴, as in a scenario
+  file); ``intrinsics_error``: K̂ = K with fx, fy × (1 + e).
 
 Every key is validated before anything runs: :func:`scenarios.study.spec_file.load_study`
 raises :class:`controllers.errors.ConfigurationError` with one line naming the file and the key.
+So are the study's size (at most MAX_RUNS runs and MAX_CHUNKS chunks) and its extreme levels,
+built as runs at load (:mod:`scenarios.study.probe`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from controllers.ibvs import InteractionChoice
+from controllers.sensors import MAX_PIXEL_LENGTH
 from scenarios.core.scenario import Scenario
 
 WORLDS = ("free_camera", "panda_ideal", "panda_rendered")
@@ -80,22 +86,30 @@ def _finite_and(ok, what: str):
 
 
 def _layout_size(v) -> str | None:
-    """The check of ``layout_points``: 0 (the base target) or a random layout of 4 to 64."""
+    """The check of ``layout_points``: 0 (the base target) or a random layout of 4 to 64 (how
+    many fit the base's camera is checked at load: :mod:`scenarios.study.probe`)."""
     return None if v == 0 or 4 <= v <= 64 else "0 (the base target) or an integer in [4, 64]"
 
 
+def _in(lo: float, hi: float, what: str):
+    """The check of a number factor in [lo, hi]."""
+    return _finite_and(lambda v: lo <= v <= hi, what)
+
+
+#: what noise_px expects: as a scenario file's (controllers.sensors.check_noise)
+_NOISE = f"a number in [0, {MAX_PIXEL_LENGTH:g}] (px; not beyond any image)"
 _FACTOR_LIST = (
     Factor("world", "category", "", None, _one_of(WORLDS)),
     Factor("depth_model", "category", "", "uniform", _one_of(DEPTH_MODELS)),
     Factor("depth_error", "number", "", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0")),
     Factor("interaction", "category", "", None, _one_of(CHOICES)),
     Factor("gain", "number", "1/s", None, _finite_and(lambda v: v > 0, "a number > 0 (1/s)")),
-    Factor("roll_deg", "number", "deg", 0.0, _finite_and(lambda v: True, "a finite number (°)")),
-    Factor("rotation_deg", "number", "deg", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0 (°)")),
+    Factor("roll_deg", "number", "deg", 0.0, _in(-360, 360, "a number in [−360, 360] (°)")),
+    Factor("rotation_deg", "number", "deg", 0.0, _in(0, 180, "an angle in [0, 180] (°)")),
     Factor("translation_mm", "number", "mm", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0")),
     Factor("distance_ratio", "number", "", 1.0, _finite_and(lambda v: v > 0, "a number > 0")),
     Factor("layout_points", "integer", "", 0, _layout_size),
-    Factor("noise_px", "number", "px", 0.0, _finite_and(lambda v: v >= 0, "a number ≥ 0 (px)")),
+    Factor("noise_px", "number", "px", 0.0, _in(0, MAX_PIXEL_LENGTH, _NOISE)),
     Factor("intrinsics_error", "number", "", 0.0, _finite_and(lambda v: v > -1, "a number > −1")),
 )
 FACTORS = {f.name: f for f in _FACTOR_LIST}
@@ -127,13 +141,17 @@ class StudySpec:
     name: str
     description: str
     source: str
-    text_hash: str
+    #: the hash of everything the rows depend on (:mod:`scenarios.study.identity`)
+    study_hash: str
     seed: int
     replicates: int
     chunk_size: int
     steps: int
     base: Scenario
     factors: dict  # name -> Levels (every factor, defaults filled in)
+    #: the hashed parts ("spec", "base", "code") and the code version (identity module)
+    hash_parts: dict = field(default_factory=dict)
+    code_version: dict = field(default_factory=dict)
 
     @property
     def grid_names(self) -> tuple[str, ...]:

@@ -5,9 +5,9 @@ file and the key.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +16,15 @@ from controllers.errors import ConfigurationError, IBVSError
 from controllers.ibvs import ConstantGain
 from scenarios.core.scenario import Scenario
 from scenarios.core.scenario_file import load_scenario, scenario_from_dict, show_toml_value
+from scenarios.study import identity
 from scenarios.study.spec import FACTOR_NAMES, FACTORS, Factor, Levels, StudySpec
 
 _TOP_KEYS = ("name", "description", "seed", "replicates", "chunk_size", "steps", "base", "factors")
 #: the most runs a study may have
 MAX_RUNS = 10_000_000
+#: the most chunks (Parquet parts, Dask tasks) a study may have: each is a file and a task
+#: whose bookkeeping costs the client memory and time
+MAX_CHUNKS = 100_000
 
 
 def _fail(source: str, key: str, value, expected: str) -> ConfigurationError:
@@ -36,8 +40,7 @@ def load_study(path: str | Path) -> StudySpec:
     """Read and validate a study file (ConfigurationError: one line naming the key)."""
     source = str(path)
     try:
-        raw = Path(path).read_bytes()
-        data = tomllib.loads(raw.decode("utf-8"))
+        data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
     except OSError as exc:
         raise ConfigurationError(f"{source}: cannot read the file: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
@@ -45,11 +48,14 @@ def load_study(path: str | Path) -> StudySpec:
     except tomllib.TOMLDecodeError as exc:
         msg = " ".join(str(exc).split())
         raise ConfigurationError(f"{source}: TOML syntax error: {msg}") from None
-    return study_from_dict(data, source, Path(path).resolve().parent, hashlib.sha256(raw))
+    return study_from_dict(data, source, Path(path).resolve().parent)
 
 
-def study_from_dict(data: dict, source: str, folder: Path, digest=None) -> StudySpec:
-    """Validate the parsed study ``data``; ``folder`` resolves ``base.file``."""
+def study_from_dict(data: dict, source: str, folder: Path) -> StudySpec:
+    """Validate the parsed study ``data``; ``folder`` resolves ``base.file``. Then its size
+    (:data:`MAX_RUNS`, :data:`MAX_CHUNKS`), what the free camera can batch and whether the
+    extreme levels can run (:mod:`scenarios.study.probe`), and its hash
+    (:mod:`scenarios.study.identity`)."""
     for key in data:
         if key not in _TOP_KEYS:
             raise ConfigurationError(
@@ -76,18 +82,30 @@ def study_from_dict(data: dict, source: str, folder: Path, digest=None) -> Study
     )
     base = _base(data, source, folder)
     steps = _top(data, source, "steps", base.steps, lambda v: _int(v) and v >= 1, "an integer ≥ 1")
-    factors = _factors(data, source, base)
-    digest = digest or hashlib.sha256(repr(sorted(data.items())).encode())
-    spec = StudySpec(
-        name, desc, source, digest.hexdigest()[:16], seed, reps, chunk, steps, base, factors
-    )
+    factors, defaults = _factors(data, source, base)
+    spec = StudySpec(name, desc, source, "", seed, reps, chunk, steps, base, factors)
     if spec.total_runs > MAX_RUNS:
         raise ConfigurationError(
             f"{source}: replicates = {reps}: the study would have {spec.total_runs} runs "
             f"(> {MAX_RUNS}); fewer levels or replicates"
         )
+    n_chunks = -(-spec.total_runs // chunk)
+    if n_chunks > MAX_CHUNKS:
+        raise ConfigurationError(
+            f"{source}: chunk_size = {chunk}: the study's {spec.total_runs} runs would make "
+            f"{n_chunks} chunks (> {MAX_CHUNKS}, one Parquet part and one task each); a "
+            f"chunk_size ≥ {-(-spec.total_runs // MAX_CHUNKS)}"
+        )
     _check_worlds(spec, source)
-    return spec
+    from scenarios.study.probe import check_levels
+
+    check_levels(spec, source, defaults)
+    try:
+        parts = identity.hash_parts(spec)
+    except ConfigurationError as exc:
+        raise ConfigurationError(f"{source}: base: {exc}") from None
+    return replace(spec, study_hash=identity.study_hash(parts), hash_parts=parts,
+                   code_version=identity.code_version())  # fmt: skip
 
 
 def _int(v) -> bool:
@@ -131,7 +149,8 @@ def _base(data: dict, source: str, folder: Path) -> Scenario:
         raise ConfigurationError(f"{source}: base: {exc}") from None
 
 
-def _factors(data: dict, source: str, base: Scenario) -> dict:
+def _factors(data: dict, source: str, base: Scenario) -> tuple[dict, dict]:
+    """The factors' levels (defaults filled in) and every factor's default value."""
     t = data.get("factors", {})
     if not isinstance(t, dict):
         raise _fail(source, "factors", t, "a table [factors]")
@@ -163,7 +182,7 @@ def _factors(data: dict, source: str, base: Scenario) -> dict:
     for model, limit, expected in _DEPTH_ERROR_LIMITS:
         if model in _values(out["depth_model"]) and _upper(out["depth_error"]) >= limit:
             raise _fail(source, "factors.depth_error", t.get("depth_error"), expected)
-    return out
+    return out, {name: defaults.get(name, f.default) for name, f in FACTORS.items()}
 
 
 #: (depth model, the bound of depth_error it needs, what the message expects)

@@ -3,15 +3,13 @@ the report (P(converged) per cell, the local prediction against the outcome)."""
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from controllers.errors import ConfigurationError
-from scenarios.study.dataset import read_dataset
+from scenarios.study.dataset import read_dataset, read_manifest
 
 #: the start factors at their neutral value: a near-goal run starts at the base's own pose
 NEUTRAL_START = {"roll_deg": 0.0, "rotation_deg": 0.0, "translation_mm": 0.0, "distance_ratio": 1.0}
@@ -57,18 +55,16 @@ class Data:
 
 
 def load(folder: Path) -> Data:
-    """The data set of a study folder (its parts and study.json) as :class:`Data`."""
+    """The data set of a study folder (its parts and study.json, each verified:
+    :func:`scenarios.study.dataset.read_dataset`) as :class:`Data`."""
     folder = Path(folder)
-    mpath = folder / "study.json"
-    if not mpath.is_file():
-        raise ConfigurationError(f"{folder}: not a study folder (no study.json)")
-    m = json.loads(mpath.read_text())
-    table = read_dataset(folder)
+    m = read_manifest(folder)
+    table = read_dataset(folder, m)
     cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
     for c in ("pred_routh_hurwitz", "pred_stable"):
         cols[c] = np.array([None if v is None else bool(v) for v in table.column(c).to_pylist()])
-    parts = (len(list(folder.glob("part-*.parquet"))), int(m.get("chunks", 0)))
-    return Data(m["name"], m.get("description", ""), cols, parts)
+    parts = (len(np.unique(cols["chunk"])), int(m["chunks"]))
+    return Data(m["name"], m["description"], cols, parts)
 
 
 def rate(d: Data, mask: np.ndarray, outcome: str = "converged"):
