@@ -237,6 +237,7 @@ def test_bad_options_exit_2_with_one_line_and_touch_nothing(tmp_path, capsys, ex
         ("bench.py", ["kinematics", "--n", "0"]),
         ("bench.py", ["peer", "--steps", "0"]),
         ("bench.py", ["nosuch"]),
+        ("experiment.py", []),
         ("show_scene.py", ["--out", "{file}"]),
         ("run_all.py", ["--out", "{file}"]),
         ("paper_figure.py", ["fig2", "--seed", "-1"]),

@@ -15,10 +15,13 @@ def dispatch(commands: Mapping[str, str], doc: str, argv: Sequence[str] | None =
     """Run the command named by ``argv[0]`` (``commands``: name → module with ``main(argv)``)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     prog = sys.argv[0].rsplit("/", 1)[-1] or "scenarios"
-    if not argv or argv[0] in ("-h", "--help"):
+    if not argv:
+        print(f"{prog}: error: name one of {list(commands)} (see --help)", file=sys.stderr)
+        return 2
+    if argv[0] in ("-h", "--help"):
         names = "\n".join(f"  {name:<16} ({module})" for name, module in commands.items())
         print(f"{doc.strip()}\n\nusage: {prog} NAME [options]  (NAME --help: its options)\n{names}")
-        return 0 if argv else 2
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in commands:
         print(
