@@ -5,8 +5,11 @@ The same maths as the single loop (:mod:`controllers.servo` with
 visibility (:func:`controllers.camera.project_to_pixels`, :func:`~controllers.camera.in_image`),
 ŝ = K̂⁻¹p, e = L̂⁺(ŝ − ŝ*) with DESIRED, CURRENT or MEAN L̂ (eq. 6), v = −λe, the body-twist
 update T ← T·exp(Δt v^), and the outcome monitor's own rules (:func:`controllers.outcome.
-classify_series`, folded window by window with its carry: no history is kept). Runs that are
-decided leave the working set, so a batch costs what its undecided runs cost.
+classify_series`, folded window by window with its carry), with each run's horizon from its
+own prediction at s* (:func:`controllers.outcome.decide_steps` of the dominant sampled rate of
+eig Q, eq. 8) and its observed rate measured on its ‖p − p*‖ history at the end
+(:func:`controllers.outcome.observed_rate`, which settles a provisional convergence). Runs that
+are decided leave the working set, so a batch costs what its undecided runs cost.
 
 Depths: DESIRED uses ẑ* only; CURRENT / MEAN use ẑ(t) = γ ⊙ Z(t) when ``depth_ratio`` γ (B, n)
 is given (a per-point relative error of the true current depth), else ẑ(t) = ẑ* (a fixed
@@ -42,7 +45,18 @@ from controllers.interaction import (
 )
 from controllers.interaction import least_squares as _least_squares
 from controllers.lie import rotation_angle, se3_exp_batch_unchecked
-from controllers.outcome import Outcome, OutcomeCriteria, SeriesCarry, classify_series
+from controllers.outcome import (
+    Outcome,
+    OutcomeCriteria,
+    SeriesCarry,
+    classify_series,
+    dominant_rates,
+    observed_rate,
+    rate_bounds,
+    settle_codes,
+)
+from controllers.outcome import decide_steps as steps_to_decide
+from controllers.stability import equilibrium_from_pixels, predict_batch_at
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +65,10 @@ class BatchResult:
     and extreme values: final ‖p − p*‖ (px), final ‖t‖ (m) and ‖θu‖ (rad), the closest approach
     min ‖p − p*‖ (px), the largest retreat along the optical axis max(−t_z) (m, in the desired
     frame), the iterations run. With ``keep_series`` the (B, N) series of ‖p − p*‖, ‖t‖, ‖θu‖
-    and ‖v‖ (NaN after a run's decision)."""
+    and ‖v‖ (NaN after a run's decision). The verdict's numbers, (B,) each: the iteration the
+    goal was first reached (−1: never), the horizon (iterations the rule allows), N (−1: none),
+    the observed rate (1/s, NaN: not measurable) and its window (−1: none), the predicted
+    dominant rates r_c and r_s (1/s, :func:`controllers.outcome.dominant_rates`)."""
 
     outcomes: list
     outcome_iteration: np.ndarray
@@ -65,6 +82,14 @@ class BatchResult:
     translation_norm: np.ndarray | None = None
     rotation_norm: np.ndarray | None = None
     twist_norm: np.ndarray | None = None
+    reached_iteration: np.ndarray | None = None
+    horizon: np.ndarray | None = None
+    decide_steps: np.ndarray | None = None
+    observed_rate: np.ndarray | None = None
+    rate_window_start: np.ndarray | None = None
+    rate_window_end: np.ndarray | None = None
+    predicted_rate: np.ndarray | None = None
+    predicted_rate_sampled: np.ndarray | None = None
 
     def counts(self) -> dict[str, int]:
         out: dict[str, int] = {}
@@ -123,6 +148,7 @@ class _Batch:
     P: np.ndarray | None
     L_star: np.ndarray | None
     carry: SeriesCarry
+    n_dec: np.ndarray
 
     def keep(self, rows: np.ndarray) -> _Batch:
         def sub(a):
@@ -139,6 +165,7 @@ class _Batch:
             sub(self.P),
             sub(self.L_star),
             self.carry.take(rows),
+            self.n_dec[rows],
         )
 
 
@@ -183,9 +210,14 @@ def servo_batch(
     seeds: np.ndarray | None = None,
     check_every: int = 50,
     keep_series: bool = False,
+    hold_to_end: bool = False,
+    decide_steps: np.ndarray | None = None,
 ) -> BatchResult:
     """B servos at once (see the module docstring): points (B, n, 3) or (n, 3) in the desired
-    camera frame, ẑ* (B, n) or (n,), T0 (B, 4, 4) or (4, 4) (broadcast to the largest B)."""
+    camera frame, ẑ* (B, n) or (n,), T0 (B, 4, 4) or (4, 4) (broadcast to the largest B).
+    ``hold_to_end`` and ``decide_steps`` (B,) are the outcome rule's
+    (:class:`controllers.outcome.OutcomeRule`); without ``decide_steps`` each run's N comes
+    from its prediction at s*."""
     choice = InteractionChoice.parse(choice)
     lam, dt = as_real_number(lam, "gain λ"), as_real_number(dt, "period Δt")
     if not (np.isfinite(lam) and lam > 0 and np.isfinite(dt) and dt > 0):
@@ -210,6 +242,12 @@ def servo_batch(
     sh_star = pixels_to_normalized(p_star, Kh)
     L_star = interaction_matrix(sh_star, zh)
     P = pseudo_inverse(L_star) if choice is InteractionChoice.DESIRED else None
+    verdict = predict_batch_at(equilibrium_from_pixels(p_star, X[..., 2], zh, K, Kh))
+    r_c, r_s = dominant_rates(verdict.eigenvalues, lam, dt)
+    if decide_steps is None:
+        n_dec = steps_to_decide(r_s, dt, criteria.decide_factor)
+    else:
+        n_dec = np.broadcast_to(as_integers(decide_steps, "decide_steps", -1), (B,)).copy()
     work = _Batch(
         np.arange(B),
         X,
@@ -221,6 +259,7 @@ def servo_batch(
         P,
         None if choice is InteractionChoice.DESIRED else L_star,
         SeriesCarry.initial(B),
+        n_dec,
     )
     out = _Outputs(B, criteria.max_iterations, keep_series)
     rngs = None if noise_px == 0 else [np.random.default_rng(int(s)) for s in seeds]
@@ -234,10 +273,24 @@ def servo_batch(
             else np.stack([rngs[i].normal(0.0, noise_px, (w, n, 2)) for i in work.idx], axis=1)
         )
         work = _window(
-            work, k0, w, noise, K, Kh, p_star, width, height, lam, dt, choice, criteria, out
+            work,
+            k0,
+            w,
+            noise,
+            K,
+            Kh,
+            p_star,
+            width,
+            height,
+            lam,
+            dt,
+            choice,
+            criteria,
+            out,
+            hold_to_end,
         )
         k0 += w
-    return out.result()
+    return out.result(dt, criteria, n_dec, r_c, r_s)
 
 
 class _Outputs:
@@ -251,12 +304,18 @@ class _Outputs:
         self.min_fe = np.full(B, np.nan)
         self.retreat = np.full(B, -np.inf)
         self.series = np.full((4, B, N), np.nan) if keep_series else None
+        self.history = np.full((B, N), np.nan)  # ‖p − p*‖, for the observed rate
+        self.reached = np.full(B, -1)
+        self.horizon = np.full(B, N)
 
-    def result(self) -> BatchResult:
+    def result(self, dt, criteria, n_dec, r_c, r_s) -> BatchResult:
         members = list(Outcome)
         s = self.series
+        lo, hi = rate_bounds(criteria)
+        rate, w0, w1 = observed_rate(self.history, dt, self.iterations, lo, hi)
+        code = np.where(self.code >= 0, settle_codes(self.code, rate), self.code)
         return BatchResult(
-            [None if c < 0 else members[c] for c in self.code.tolist()],
+            [None if c < 0 else members[c] for c in code.tolist()],
             self.iteration,
             self.iterations,
             self.final[0],
@@ -265,10 +324,18 @@ class _Outputs:
             self.min_fe,
             self.retreat,
             *(None,) * 4 if s is None else (s[0], s[1], s[2], s[3]),
+            reached_iteration=self.reached,
+            horizon=self.horizon,
+            decide_steps=n_dec,
+            observed_rate=rate,
+            rate_window_start=w0,
+            rate_window_end=w1,
+            predicted_rate=r_c,
+            predicted_rate_sampled=r_s,
         )
 
 
-def _window(work, k0, w, noise, K, Kh, p_star, width, height, lam, dt, choice, crit, out):
+def _window(work, k0, w, noise, K, Kh, p_star, width, height, lam, dt, choice, crit, out, hold):
     """Run the working set for w iterations, classify them, keep the undecided runs."""
     Bw = work.X.shape[0]
     fe, tn, rn, tw, md, back = (np.empty((Bw, w)) for _ in range(6))
@@ -292,7 +359,7 @@ def _window(work, k0, w, noise, K, Kh, p_star, width, height, lam, dt, choice, c
             back[:, j] = -work.t[:, 2]
             dR, dp = se3_exp_batch_unchecked(dt * v)  # T ← T·exp(Δt v^); NaN runs end at the check
             work.R, work.t = work.R @ dR, work.t + (work.R @ dp[:, :, None])[:, :, 0]
-    res = classify_series(fe, tn, rn, tw, md, vis, crit, work.carry)
+    res = classify_series(fe, tn, rn, tw, md, vis, crit, work.carry, work.n_dec, hold)
     decided = res.code >= 0
     cols = np.where(decided, res.iteration - k0, w - 1)
     rows = np.arange(Bw)
@@ -302,6 +369,9 @@ def _window(work, k0, w, noise, K, Kh, p_star, width, height, lam, dt, choice, c
     out.iterations[ids] = k0 + cols + 1
     out.final[:, ids] = np.stack([fe[rows, cols], tn[rows, cols], rn[rows, cols]])
     upto = np.arange(w)[None, :] <= cols[:, None]
+    out.history[ids[:, None], k0 + np.arange(w)[None, :]] = np.where(upto, fe, np.nan)
+    out.reached[ids] = res.reached
+    out.horizon[ids] = res.horizon
     out.min_fe[ids] = np.fmin(out.min_fe[ids], np.where(upto, fe, np.inf).min(axis=1))
     out.retreat[ids] = np.maximum(out.retreat[ids], np.where(upto, back, -np.inf).max(axis=1))
     if out.series is not None:

@@ -52,6 +52,7 @@ class Outcome(enum.Enum):
     JOINT_LIMIT = "joint_limit"  # robot loop: a joint limit stopped the motion
     SINGULAR = "singular"  # robot loop: singular arm Jacobian
     ITERATION_CAP = "iteration_cap"  # none of the above within the iteration budget
+    NOT_LEFT_YET = "not_left_yet"  # within tolerance at the horizon, but with a growing mode
     LAW_UNDEFINED = "law_undefined"  # the law could not be evaluated: L̂ rank deficient, ẑ ≤ 0
     INTERRUPTED = "interrupted"  # stopped from outside (Ctrl-C, SIGTERM, SIGHUP)
     ERROR = "error"  # a project error stopped the run (message in the result)
@@ -68,7 +69,11 @@ class OutcomeCriteria:
     twist_dead: ‖v‖ (m/s and rad/s mixed, the 6-vector norm) below which the loop is stalled;
     divergence_factor, divergence_floor_px: growth of ‖s − s*‖ over its running minimum;
     max_translation (m): pose error beyond which the run diverged;
-    min_depth (m): a point nearer than this is lost; max_iterations: the budget.
+    min_depth (m): a point nearer than this is lost; max_iterations: the budget (the cap);
+    decide_factor F: a run is decided once its dominant mode has changed by F (the horizon,
+    :func:`decide_steps`), and an error below feature_tol_px / F can no longer reveal a
+    growing mode within it; noise_floor_px: the measured floor of ‖p − p*‖ at the goal (0 for
+    exact features), under which the error says nothing about the modes.
     """
 
     feature_tol_px: float = 0.5
@@ -81,6 +86,8 @@ class OutcomeCriteria:
     max_translation: float = 1.0
     min_depth: float = 0.05
     max_iterations: int = 2000
+    decide_factor: float = 1e4
+    noise_floor_px: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # numbers, and counts that are integers
@@ -100,6 +107,14 @@ class OutcomeCriteria:
         if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
             raise InvalidInputError(
                 f"OutcomeCriteria.divergence_factor must be > 1, got {self.divergence_factor}"
+            )
+        if not (math.isfinite(self.decide_factor) and self.decide_factor > 1):
+            raise InvalidInputError(
+                f"OutcomeCriteria.decide_factor must be > 1, got {self.decide_factor}"
+            )
+        if not (math.isfinite(self.noise_floor_px) and self.noise_floor_px >= 0):
+            raise InvalidInputError(
+                f"OutcomeCriteria.noise_floor_px must be ≥ 0, got {self.noise_floor_px}"
             )
         if not (math.isfinite(self.min_depth) and self.min_depth >= 0):
             raise InvalidInputError(f"OutcomeCriteria.min_depth must be ≥ 0, got {self.min_depth}")
@@ -144,9 +159,15 @@ class MonitorState:
     last_translation_error: float = math.nan
     converged_run: int = 0
     stalled_run: int = 0
+    reached_iteration: int | None = None
+    horizon: int | None = None
+    observed_rate: float = math.nan
+    rate_window: tuple[int, int] = (-1, -1)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
+        d["rate_window"] = list(self.rate_window)
+        d["observed_rate"] = None if math.isnan(self.observed_rate) else self.observed_rate
         d["outcome"] = None if self.outcome is None else self.outcome.value
         return d
 
@@ -162,8 +183,29 @@ def finish(state: MonitorState, outcome: Outcome, iteration: int) -> MonitorStat
     )
 
 
-def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria) -> MonitorState:
-    """Fold one sample into the state (pure); once an outcome is set, the state is returned."""
+def horizon_end(
+    max_iterations: int, reached: int | None, decide_steps: int, dwell: int, hold_to_end: bool
+) -> int:
+    """The iteration (exclusive) at which a run is judged: ``decide_steps`` N after it first
+    reached the goal (plus ``dwell``), capped by ``max_iterations``; the cap itself when the
+    run has not reached the goal, when N < 0 (no predicted rate) or with ``hold_to_end``."""
+    if hold_to_end or decide_steps < 0 or reached is None:
+        return int(max_iterations)
+    return int(min(max_iterations, reached + decide_steps + dwell))
+
+
+def update(
+    state: MonitorState,
+    sample: MonitorSample,
+    criteria: OutcomeCriteria,
+    decide_steps: int = -1,
+    hold_to_end: bool = False,
+) -> MonitorState:
+    """Fold one sample into the state (pure); once an outcome is set, the state is returned.
+
+    ``decide_steps`` N (:func:`decide_steps`, −1: none) sets the horizon
+    (:func:`horizon_end`); a CONVERGED verdict is provisional until :func:`settle` has seen
+    the observed rate of the whole run."""
     if state.outcome is not None:
         return state
     fe = as_real_number(sample.feature_error_px, "feature_error_px")
@@ -184,6 +226,11 @@ def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria
     stall = tw < criteria.twist_dead and fe >= criteria.feature_tol_px
     conv_run = state.converged_run + 1 if conv else 0
     stall_run = state.stalled_run + 1 if stall else 0
+    reached = (
+        state.reached_iteration if state.reached_iteration is not None else (k if conv else None)
+    )
+    c = criteria
+    horizon = horizon_end(c.max_iterations, reached, decide_steps, c.dwell, hold_to_end)
     outcome = None
     if not sample.all_visible or not md >= criteria.min_depth:
         outcome = Outcome.FEATURES_LOST
@@ -193,12 +240,12 @@ def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria
         or te > criteria.max_translation
     ):
         outcome = Outcome.DIVERGED
-    elif conv_run >= criteria.dwell:
-        outcome = Outcome.CONVERGED
-    elif stall_run >= criteria.dwell:
+    elif stall_run >= c.dwell:
         outcome = Outcome.LOCAL_MINIMUM
-    elif k >= criteria.max_iterations - 1:
-        outcome = Outcome.ITERATION_CAP
+    elif not hold_to_end and conv_run >= c.dwell and fe < c.feature_tol_px / c.decide_factor:
+        outcome = Outcome.CONVERGED  # too small for the horizon to reveal a growing mode
+    elif k >= horizon - 1:
+        outcome = Outcome.CONVERGED if conv_run >= c.dwell else Outcome.ITERATION_CAP
     return MonitorState(
         outcome=outcome,
         outcome_iteration=None if outcome is None else k,
@@ -212,23 +259,43 @@ def update(state: MonitorState, sample: MonitorSample, criteria: OutcomeCriteria
         last_translation_error=te,
         converged_run=conv_run,
         stalled_run=stall_run,
+        reached_iteration=reached,
+        horizon=horizon,
     )
 
 
 @dataclass(frozen=True)
 class OutcomeRule:
     """How the servo loop decides: the monitor's criteria, what the rig and the law report,
-    and ``hold_to_end``: convergence counts only if it still holds at the last step (a locally
-    unstable equilibrium first *looks* converged: the unstable mode starts tiny)."""
+    the horizon and the unit of the observed rate.
+
+    hold_to_end: no early convergence and the horizon is the cap (a locally unstable
+    equilibrium first *looks* converged: the unstable mode starts tiny); decide_steps: N of
+    :func:`decide_steps` (−1: the cap is the horizon; :meth:`with_prediction` sets it from
+    the prediction); period: Δt (s), the observed rate is in 1/s (1.0: per iteration).
+    """
 
     criteria: OutcomeCriteria = dataclasses.field(default_factory=OutcomeCriteria)
     hold_to_end: bool = False
+    decide_steps: int = -1
+    period: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.criteria, OutcomeCriteria):
             raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {self.criteria!r}")
         if not isinstance(self.hold_to_end, bool | np.bool_):
             raise InvalidInputError(f"hold_to_end must be True or False, got {self.hold_to_end!r}")
+        as_integer(self.decide_steps, "decide_steps", -1)
+        p = as_real_number(self.period, "period Δt")
+        if not (math.isfinite(p) and p > 0):
+            raise InvalidInputError(f"period Δt must be finite and > 0, got {p}")
+
+    def with_prediction(self, eigenvalues, gain: float, period: float) -> OutcomeRule:
+        """This rule with the horizon of the predicted dominant sampled rate (eigenvalues of Q,
+        eq. 8, gain λ at the goal (1/s), period Δt (s)); see :func:`decide_steps`."""
+        _, r_s = dominant_rates(eigenvalues, gain, period)
+        n = int(decide_steps(r_s, period, self.criteria.decide_factor))
+        return dataclasses.replace(self, decide_steps=n, period=float(period))
 
     def update(
         self,
@@ -243,44 +310,148 @@ class OutcomeRule:
         monitor (:func:`update`); then a joint limit or a singular arm."""
         if law_failed:
             return finish(state, Outcome.LAW_UNDEFINED, sample.iteration)
-        new = update(state, sample, self.criteria)
-        if self.hold_to_end and new.outcome is Outcome.CONVERGED:
-            new = dataclasses.replace(new, outcome=None, outcome_iteration=None)
+        new = update(state, sample, self.criteria, self.decide_steps, self.hold_to_end)
         if new.outcome is None and joint_limit:
             return finish(new, Outcome.JOINT_LIMIT, sample.iteration)
         if new.outcome is None and singular:
             return finish(new, Outcome.SINGULAR, sample.iteration)
         return new
 
-    def final(self, state: MonitorState, iterations: int) -> MonitorState:
-        """The outcome once the loop has stopped after ``iterations`` steps: with
-        ``hold_to_end`` a run still within tolerance for ``dwell`` steps at the end converged
-        (at the first iteration that completed that dwell); an undecided run hit the cap."""
-        c = self.criteria
-        held = state.outcome in (None, Outcome.ITERATION_CAP) and state.converged_run >= c.dwell
-        if self.hold_to_end and held:
-            first = iterations - state.converged_run + c.dwell - 1
-            return dataclasses.replace(state, outcome=Outcome.CONVERGED, outcome_iteration=first)
-        return finish(state, Outcome.ITERATION_CAP, max(iterations - 1, 0))
+    def final(
+        self, state: MonitorState, iterations: int, feature_error_px: np.ndarray | None = None
+    ) -> MonitorState:
+        """The outcome once the loop has stopped after ``iterations`` steps: an undecided run
+        hit the cap; with the run's ‖p − p*‖ series (T,), the observed rate is measured
+        (:func:`observed_rate`) and a provisional convergence settled (:func:`settle`)."""
+        state = finish(state, Outcome.ITERATION_CAP, max(iterations - 1, 0))
+        if feature_error_px is None or iterations < 1:
+            return state
+        lo, hi = rate_bounds(self.criteria)
+        rate, a, b = observed_rate(feature_error_px, self.period, iterations, lo, hi)
+        return settle(state, float(rate[0]), (int(a[0]), int(b[0])))
+
+
+def settle(state: MonitorState, rate: float, window: tuple[int, int]) -> MonitorState:
+    """Record the observed rate and settle a provisional CONVERGED: a run whose error grows
+    over the window (rate ≥ 0) has not left yet (NOT_LEFT_YET); NaN (nothing measurable:
+    the error sat below the floor) stays converged."""
+    outcome = state.outcome
+    if outcome is Outcome.CONVERGED and rate >= 0:
+        outcome = Outcome.NOT_LEFT_YET
+    return dataclasses.replace(
+        state, outcome=outcome, observed_rate=float(rate), rate_window=tuple(window)
+    )
+
+
+def dominant_rates(eigenvalues, gain: float, period: float):
+    """The predicted dominant rates (1/s) of eigenvalues μ (..., 6) of Q (eq. 8): the paper's
+    continuous r_c = λ max Re μ (ė = λQe near s*) and the sampled r_s = max ln|1 + λΔtμ| / Δt
+    of the loop T ← T·exp(Δt v^), whose error obeys e_{k+1} ≈ (I + λΔtQ) e_k. Vectorized over
+    the leading axes; the two agree as λΔt|μ| → 0."""
+    mu = np.asarray(eigenvalues, dtype=complex)
+    lam, dt = float(gain), float(period)
+    r_c = lam * mu.real.max(axis=-1)
+    with np.errstate(divide="ignore"):
+        r_s = np.log(np.abs(1.0 + lam * dt * mu)).max(axis=-1) / dt
+    return r_c, r_s
+
+
+def decide_steps(rate_sampled, period: float, factor: float):
+    """N = ⌈ln F / (|r_s| Δt)⌉: the iterations for the dominant mode (sampled rate r_s, 1/s) to
+    change by the factor F — the horizon after the goal is first reached. −1 where r_s is 0 or
+    not finite (no horizon: the cap decides). Vectorized (int64)."""
+    r = np.abs(np.asarray(rate_sampled, dtype=float)) * float(period)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = np.ceil(math.log(float(factor)) / r)
+    ok = np.isfinite(n) & (r > 0)
+    return np.where(ok, np.minimum(np.where(ok, n, 0.0), 2.0**62), -1).astype(np.int64)
+
+
+def rate_bounds(criteria: OutcomeCriteria) -> tuple[float, float]:
+    """The band (lo, hi] of ‖p − p*‖ (px) in which the observed rate is measured: above
+    max(feature_tol_px / F, 3 × noise_floor_px) (below: round-off or detection noise, and
+    nothing the horizon could reveal) and up to min(10 × feature_tol_px,
+    divergence_floor_px) (beyond: not the linearisation at s*)."""
+    c = criteria
+    lo = max(c.feature_tol_px / c.decide_factor, 3.0 * c.noise_floor_px)
+    return lo, min(10.0 * c.feature_tol_px, c.divergence_floor_px)
+
+
+#: How far above its smallest value so far the error is still used for the observed rate.
+RATE_GROWTH = 10.0
+
+
+def observed_rate(feature_error_px, period: float, end, lo: float, hi: float):
+    """The observed rate of each run (1/s): the least-squares slope of ln ‖p − p*‖ against
+    time over the run's window. Arrays (B, T) or (T,); ``end`` (B,) or scalar: the iterations
+    run (columns ≥ end are ignored). Returns (rate, start, end) of shape (B,): NaN and −1 where
+    nothing can be measured.
+
+    The window: of the iterations k < end with lo < ‖p − p*‖_k ≤ hi (:func:`rate_bounds`, the
+    band where the error is measurable and the loop linear) and ‖p − p*‖_k ≤ G · min_{j≤k}
+    ‖p − p*‖_j (G = :data:`RATE_GROWTH`: a growing mode is followed for a decade above the
+    smallest error, beyond which the quadratic terms bend a slow rate), call k_lo the first and
+    k_hi the last; the window is those of them with k ≥ k_lo + ⌊(k_hi − k_lo)/2⌋ — the later half of the
+    span, where the faster modes have died out and the dominant mode dominates. Fewer than 3
+    points in the band or in the window: NaN.
+    """
+    fe = np.atleast_2d(np.asarray(feature_error_px, dtype=float))
+    B, T = fe.shape
+    k = np.arange(T)
+    end = np.broadcast_to(np.asarray(end, dtype=np.int64), (B,))
+    with np.errstate(invalid="ignore"):
+        live = (k[None, :] < end[:, None]) & np.isfinite(fe)
+        low = np.fmin.accumulate(np.where(live, fe, np.inf), axis=1)  # running minimum
+        band = live & (fe > lo) & (fe <= hi) & (fe <= RATE_GROWTH * low)
+    any_ = band.any(axis=1)
+    k_lo = np.where(any_, band.argmax(axis=1), 0)
+    k_hi = np.where(any_, T - 1 - band[:, ::-1].argmax(axis=1), 0)
+    w = band & (k[None, :] >= (k_lo + (k_hi - k_lo) // 2)[:, None])
+    m = w.sum(axis=1)
+    ok = (band.sum(axis=1) >= 3) & (m >= 3)
+    x = np.where(w, k[None, :].astype(float), 0.0)
+    y = np.where(w, np.log(np.where(w, fe, 1.0)), 0.0)
+    mm = np.maximum(m, 1)
+    xm = x.sum(axis=1) / mm
+    ym = y.sum(axis=1) / mm
+    dx = np.where(w, x - xm[:, None], 0.0)
+    dy = np.where(w, y - ym[:, None], 0.0)
+    den = (dx * dx).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = (dx * dy).sum(axis=1) / den / float(period)
+    start = np.where(ok, np.where(w, k[None, :], T).min(axis=1), -1)
+    stop = np.where(ok, np.where(w, k[None, :], -1).max(axis=1), -1)
+    return np.where(ok, rate, np.nan), start, stop
 
 
 def explain(state: MonitorState, criteria: OutcomeCriteria, error: str | None = None) -> str:
     """One sentence on why a run ended as it did, with the numbers that decided it."""
     o, k, c = state.outcome, state.outcome_iteration, criteria
     last, best = state.last_feature_error_px, state.min_feature_error_px
+    rate = state.observed_rate
+    seen = "not measurable" if math.isnan(rate) else f"{rate:+.4g} s⁻¹"
+    if state.rate_window != (-1, -1):
+        seen += f" over iterations {state.rate_window[0]}–{state.rate_window[1]}"
     if o is Outcome.CONVERGED:
         return (
             f"‖p − p*‖ and the pose error stayed below {c.feature_tol_px:g} px / "
             f"{1e3 * c.translation_tol:g} mm / {math.degrees(c.rotation_tol):g}° for {c.dwell} "
-            f"steps (decided at iteration {k})"
+            f"steps (decided at iteration {k}, first reached at {state.reached_iteration}); "
+            f"observed rate {seen}: no growing mode"
+        )
+    if o is Outcome.NOT_LEFT_YET:
+        return (
+            f"within {c.feature_tol_px:g} px / {1e3 * c.translation_tol:g} mm / "
+            f"{math.degrees(c.rotation_tol):g}° at the horizon (iteration {k}), but the error "
+            f"grows: observed rate {seen} — it has not left yet"
         )
     if o is Outcome.ITERATION_CAP:
         return (
             f"undecided after {state.iterations} steps: ‖p − p*‖ = {last:.3g} px (min {best:.3g} "
             f"px); converging needs < {c.feature_tol_px:g} px and the pose error below "
             f"{1e3 * c.translation_tol:g} mm / {math.degrees(c.rotation_tol):g}° for {c.dwell} "
-            f"steps, diverging > {c.divergence_factor:g} × the minimum and > "
-            f"{c.divergence_floor_px:g} px — give it more steps or other criteria"
+            f"steps at the horizon, diverging > {c.divergence_factor:g} × the minimum and > "
+            f"{c.divergence_floor_px:g} px (observed rate {seen}) — give it more steps"
         )
     if o is Outcome.DIVERGED:
         te = state.last_translation_error
@@ -317,7 +488,12 @@ def observed_stable(outcome: Outcome | None) -> bool | None:
     """Whether an outcome shows local stability (None: the run says nothing about it)."""
     if outcome is Outcome.CONVERGED:
         return True
-    if outcome in (Outcome.DIVERGED, Outcome.LOCAL_MINIMUM, Outcome.FEATURES_LOST):
+    if outcome in (
+        Outcome.DIVERGED,
+        Outcome.LOCAL_MINIMUM,
+        Outcome.FEATURES_LOST,
+        Outcome.NOT_LEFT_YET,
+    ):
         return False
     return None
 
@@ -334,18 +510,20 @@ def _run_length(b: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class SeriesCarry:
     """What the fold of :func:`classify_series` carries from one window of iterations to the
-    next (arrays of shape (B,)): the running minimum of ‖s − s*‖ and the lengths of the
-    convergence and stall runs ending at the window's last column. ``start`` is the iteration
-    of the next window's first column."""
+    next (arrays of shape (B,)): the running minimum of ‖s − s*‖, the lengths of the
+    convergence and stall runs ending at the window's last column and the iteration at which
+    the goal was first reached (−1: not yet). ``start`` is the iteration of the next window's
+    first column."""
 
     min_feature_error_px: np.ndarray
     converged_run: np.ndarray
     stalled_run: np.ndarray
+    reached: np.ndarray
     start: int = 0
 
     @classmethod
     def initial(cls, B: int) -> SeriesCarry:
-        return cls(np.full(B, np.inf), np.zeros(B, int), np.zeros(B, int), 0)
+        return cls(np.full(B, np.inf), np.zeros(B, int), np.zeros(B, int), np.full(B, -1), 0)
 
     def take(self, rows: np.ndarray) -> SeriesCarry:
         """The carry of a subset of the runs (boolean mask or indices)."""
@@ -353,6 +531,7 @@ class SeriesCarry:
             self.min_feature_error_px[rows],
             self.converged_run[rows],
             self.stalled_run[rows],
+            self.reached[rows],
             self.start,
         )
 
@@ -361,12 +540,16 @@ class SeriesCarry:
 class SeriesOutcome:
     """Vectorized classification of B runs (arrays of shape (B,)): the outcome codes (index in
     ``list(Outcome)``, −1 while undecided), the iteration of the decision (−1 if undecided),
-    the running-minimum feature error at that iteration and the carry to the next window."""
+    the running-minimum feature error at that iteration, the iteration the goal was first
+    reached (−1: not yet), the horizon (:func:`horizon_end`) and the carry to the next window.
+    A CONVERGED code is provisional until :func:`settle_codes` has seen the observed rate."""
 
     code: np.ndarray
     iteration: np.ndarray
     min_feature_error_px: np.ndarray
     carry: SeriesCarry | None = None
+    reached: np.ndarray | None = None
+    horizon: np.ndarray | None = None
 
     def outcomes(self) -> list[Outcome | None]:
         members = list(Outcome)
@@ -399,8 +582,11 @@ def classify_series(
     all_visible: np.ndarray,
     criteria: OutcomeCriteria,
     carry: SeriesCarry | None = None,
+    decide_steps: np.ndarray | int = -1,
+    hold_to_end: bool = False,
 ) -> SeriesOutcome:
-    """The fold of :func:`update` over recorded series, vectorized: arrays (B, T) or (T,).
+    """The fold of :func:`update` over recorded series, vectorized: arrays (B, T) or (T,);
+    ``decide_steps`` (B,) or scalar, N of each run (:func:`horizon_end`).
 
     Column k of the series is iteration ``carry.start + k`` (0 without a carry): a long run can
     be classified window by window, carrying the state (:class:`SeriesCarry`), with the same
@@ -428,6 +614,7 @@ def classify_series(
     vis = _series(visible, fe.shape, "all_visible")
     B, T = fe.shape
     carry = SeriesCarry.initial(B) if carry is None else carry
+    n_dec = np.broadcast_to(np.asarray(decide_steps, dtype=np.int64), (B,))
     fe_min = np.minimum.accumulate(
         np.concatenate(
             [carry.min_feature_error_px[:, None], np.where(np.isnan(fe), np.inf, fe)], axis=-1
@@ -444,19 +631,28 @@ def classify_series(
             | ((fe > c.divergence_factor * fe_min) & (fe > c.divergence_floor_px))
             | (te > c.max_translation)
         )
+        early = (fe < c.feature_tol_px / c.decide_factor) & (not hold_to_end)
     conv_rl = _carried_run_length(conv, carry.converged_run)
     stall_rl = _carried_run_length(stall, carry.stalled_run)
-    cap = np.zeros((B, T), dtype=bool)
-    last = c.max_iterations - 1 - carry.start
-    if 0 <= last < T:
-        cap[:, last] = True
+    cols = carry.start + np.arange(T)
+    reached = np.where(
+        carry.reached >= 0,
+        carry.reached,
+        np.where(conv.any(axis=-1), conv.argmax(axis=-1) + carry.start, -1),
+    )
+    open_ = hold_to_end | (n_dec < 0) | (reached < 0)
+    with np.errstate(over="ignore"):
+        capped = np.minimum(c.max_iterations, reached + np.maximum(n_dec, 0) + c.dwell)
+    horizon = np.where(open_, c.max_iterations, capped)
+    at_horizon = cols[None, :] >= (horizon - 1)[:, None]
     members = list(Outcome)
     code = np.full((B, T), -1)
     # assign in reverse priority so that the highest-priority rule wins
     for mask, out in (
-        (cap, Outcome.ITERATION_CAP),
+        (at_horizon & ~(conv_rl >= c.dwell), Outcome.ITERATION_CAP),
+        (at_horizon & (conv_rl >= c.dwell), Outcome.CONVERGED),
+        (early & (conv_rl >= c.dwell), Outcome.CONVERGED),
         (stall_rl >= c.dwell, Outcome.LOCAL_MINIMUM),
-        (conv_rl >= c.dwell, Outcome.CONVERGED),
         (div, Outcome.DIVERGED),
         (lost, Outcome.FEATURES_LOST),
     ):
@@ -466,13 +662,23 @@ def classify_series(
     first = np.where(any_dec, decided.argmax(axis=-1), -1)
     rows = np.arange(B)
     col = np.maximum(first, 0)
-    nxt = SeriesCarry(fe_min[:, -1], conv_rl[:, -1], stall_rl[:, -1], carry.start + T)
+    nxt = SeriesCarry(fe_min[:, -1], conv_rl[:, -1], stall_rl[:, -1], reached, carry.start + T)
     return SeriesOutcome(
         code=np.where(any_dec, code[rows, col], -1),
         iteration=np.where(any_dec, first + carry.start, -1),
         min_feature_error_px=fe_min[rows, col],
         carry=nxt,
+        reached=reached,
+        horizon=horizon,
     )
+
+
+def settle_codes(code: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """:func:`settle` over outcome codes (B,): a provisional CONVERGED whose observed rate is
+    ≥ 0 becomes NOT_LEFT_YET."""
+    members = list(Outcome)
+    grow = (np.asarray(code) == members.index(Outcome.CONVERGED)) & (np.asarray(rate) >= 0)
+    return np.where(grow, members.index(Outcome.NOT_LEFT_YET), code)
 
 
 #: A camera has *left the goal* once its translation error exceeds this multiple of the initial

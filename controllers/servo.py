@@ -275,6 +275,8 @@ def prepare(
     except IBVSError as exc:
         raise ConfigurationError(f"{source.describe()}: {exc}") from exc
     prediction = predict_at(equilibrium_from_pixels(p_star, z_star, z_hat_star, K.K, K_hat.K))
+    # the horizon follows the prediction: the dominant mode of λQ at the goal (λ = gain(0))
+    rule = rule.with_prediction(prediction.eigenvalues, ibvs.gain(0.0), rig.control_period)
     return ServoSetup(
         K=K,
         K_hat=K_hat,
@@ -453,7 +455,7 @@ def servo(
 def _result(run: _Run, trace: _TraceBuilder, state, error, t_start) -> ServoResult:
     loop_s = time.perf_counter() - t_start  # the loop itself, not the trace's assembly
     tr = trace.build(run.setup.n_points)
-    state = run.setup.rule.final(state, tr.iterations)
+    state = run.setup.rule.final(state, tr.iterations, tr.feature_error_px)
     n = max(tr.iterations, 1)
     timings = {f"{key}_ms_per_step": 1e3 * val / n for key, val in run.cost.items()}
     timings["loop_ms_per_step"] = 1e3 * loop_s / n

@@ -453,6 +453,7 @@ class BatchVerdict:
     max_real: np.ndarray
     routh_hurwitz: np.ndarray | None
     margin: np.ndarray | None
+    eigenvalues: np.ndarray | None = None  # (..., 6) eigenvalues of Q, by decreasing real part
 
     @property
     def stable(self) -> np.ndarray:
@@ -470,10 +471,12 @@ def predict_batch_at(eq: Equilibrium) -> BatchVerdict:
     """The verdicts of :func:`predict_at` for every layout of a batched ``eq``, vectorized: one
     batched eigen-decomposition of Q (eq. 8), Routh–Hurwitz on the batched Q11 (section
     III-A.1) and the margin of eq. 11 (with the reference j = argmax μ of each layout)."""
-    max_real = np.linalg.eigvals(_scaled_closed_loop(eq)[0]).real.max(axis=-1)
+    eig = np.linalg.eigvals(_scaled_closed_loop(eq)[0])
+    eig = np.take_along_axis(eig, np.argsort(-eig.real, axis=-1, kind="stable"), axis=-1)
+    max_real = eig.real[..., 0]
     if not eq.intrinsics_known:
-        return BatchVerdict(max_real, None, None)
+        return BatchVerdict(max_real, None, None, eig)
     rh = routh_hurwitz_stable(q11_matrix_unchecked(eq.s, eq.z, eq.z_hat))
     mu = _mu(eq.s, eq.z_hat)
     delta = _psi(eq.z_hat / eq.z, np.argmax(mu, axis=-1)) - 1.0  # δ_j = 0
-    return BatchVerdict(max_real, rh, (mu * np.abs(delta)).sum(axis=-1))
+    return BatchVerdict(max_real, rh, (mu * np.abs(delta)).sum(axis=-1), eig)

@@ -116,6 +116,10 @@ def test_batch_with_the_scenario_settings_matches_the_runner(factors, noise_px):
         )
         assert res.outcomes[b] is one.outcome
         assert res.outcome_iteration[b] == one.outcome_iteration
+        assert res.horizon[b] == one.result.state.horizon
+        assert res.observed_rate[b] == pytest.approx(
+            one.result.state.observed_rate, rel=1e-6, nan_ok=True
+        )
         m = one.iterations
         fe = one.trace.feature_error_px
         np.testing.assert_allclose(res.feature_error_px[b, :m], fe, rtol=1e-8, atol=1e-12)

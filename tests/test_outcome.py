@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -13,8 +15,11 @@ from controllers.outcome import (
     MonitorState,
     Outcome,
     OutcomeCriteria,
+    OutcomeRule,
     classify_series,
+    explain,
     finish,
+    observed_stable,
     update,
 )
 
@@ -38,12 +43,59 @@ def fold(fe, te=None, re=None, tw=None, md=None, vis=None, criteria=CRIT):
     return st
 
 
-def test_converges_after_dwell():
-    fe = np.geomspace(10, 0.01, 60)
+def fold_rule(fe, rule, te=None):
+    st = MonitorState()
+    te = np.zeros(len(fe)) if te is None else te
+    for k in range(len(fe)):
+        st = rule.update(st, MonitorSample(k, fe[k], te[k], te[k], 1e-3, 1.0, True))
+        if st.outcome is not None:
+            break
+    return rule.final(st, st.iterations, np.asarray(fe)[: st.iterations])
+
+
+def test_converges_early_below_what_the_horizon_could_reveal():
+    fe = np.geomspace(10, 1e-7, 80)
     st = fold(fe, te=fe * 1e-6, re=fe * 1e-6)
-    first_below = int(np.argmax(fe < 0.5))
-    assert st.outcome is Outcome.CONVERGED
-    assert st.outcome_iteration == first_below + CRIT.dwell - 1
+    first = int(np.argmax(fe < CRIT.feature_tol_px / CRIT.decide_factor))
+    assert st.outcome is Outcome.CONVERGED and st.outcome_iteration == first
+    assert st.reached_iteration == int(np.argmax(fe < 0.5))
+
+
+def test_converges_at_the_horizon_that_the_prediction_sets():
+    """A slow stable run (‖p − p*‖ shrinks 2 % a step) is judged N + dwell steps after it
+    first reached the goal, with N from its predicted rate, and comes out converged."""
+    dt, gain = 0.04, 5.0
+    mu = np.array([-0.1, -1.0, -1.0, -1.0, -1.0, -1.0])  # slow dominant mode of Q
+    rule = OutcomeRule(replace(CRIT, max_iterations=5000)).with_prediction(mu, gain, dt)
+    n = rule.decide_steps
+    assert n == int(np.ceil(np.log(CRIT.decide_factor) / abs(np.log(1 - gain * dt * 0.1))))
+    fe = 2.0 * (1 - gain * dt * 0.1) ** np.arange(5000)
+    st = fold_rule(fe, rule)
+    reached = int(np.argmax(fe < 0.5))
+    assert st.outcome is Outcome.CONVERGED, explain(st, rule.criteria)
+    assert st.outcome_iteration == reached + n + CRIT.dwell - 1 or fe[st.outcome_iteration] < (
+        0.5 / CRIT.decide_factor
+    )
+    assert st.observed_rate == pytest.approx(np.log(1 - gain * dt * 0.1) / dt, rel=1e-9)
+    # the same run with a cap before it reached the goal: undecided, not converged
+    short = OutcomeRule(replace(CRIT, max_iterations=reached - 5)).with_prediction(mu, gain, dt)
+    assert fold_rule(fe, short).outcome is Outcome.ITERATION_CAP
+
+
+def test_an_unstable_run_sitting_within_tolerance_is_not_converged():
+    """Predicted unstable, started tiny: within tolerance at its horizon, its error grows
+    (a slow positive rate): it has not left yet — never converged."""
+    dt, gain = 0.04, 5.0
+    mu = np.array([0.01, -1.0, -1.0, -1.0, -1.0, -1.0])
+    rule = OutcomeRule(replace(CRIT, max_iterations=20000)).with_prediction(mu, gain, dt)
+    growth = 1 + gain * dt * 0.01
+    k = np.arange(20000)
+    fe = 1.0 * 0.5**k + 1e-4 * growth**k  # a fast decay, then the unstable mode from 1e-4 px
+    fe = np.minimum(fe, 0.4)  # (it never leaves the tolerance within this series)
+    st = fold_rule(fe[: rule.decide_steps + 200], rule)
+    assert st.outcome is Outcome.NOT_LEFT_YET, explain(st, rule.criteria)
+    assert st.observed_rate == pytest.approx(np.log(growth) / dt, rel=1e-6)
+    assert not observed_stable(st.outcome)
 
 
 def test_small_feature_error_with_large_pose_error_is_not_converged():
@@ -172,3 +224,75 @@ def test_explain_names_the_rule_that_decided():
     assert "‖p − p*‖ = 40 px: > 50 × its minimum 0.1 px and > 30 px" in explain(grew, c)
     cap = fold([(5.0, 0.01)] * 50)
     assert cap.outcome is Outcome.ITERATION_CAP and "undecided after 50 steps" in explain(cap, c)
+
+
+@pytest.mark.parametrize("hold", [False, True])
+def test_the_vectorized_fold_equals_the_sample_fold_with_horizons(hold):
+    """classify_series, window by window with its carry and per-run N, gives the outcome,
+    iteration, reached iteration and horizon of folding update sample by sample."""
+    rng = np.random.default_rng(7)
+    B, T = 40, 300
+    crit = OutcomeCriteria(feature_tol_px=0.5, dwell=4, max_iterations=T, decide_factor=100.0)
+    rate = rng.uniform(-0.08, 0.03, (B, 1))
+    fe = rng.uniform(0.5, 3.0, (B, 1)) * np.exp(rate * np.arange(T)) * rng.uniform(0.9, 1.1, (B, T))
+    te = np.zeros((B, T))
+    tw = np.full((B, T), 1e-3)
+    md = np.ones((B, T))
+    vis = np.ones((B, T), bool)
+    n_dec = rng.integers(-1, 120, B)
+    carry, codes, its = None, np.full(B, -1), np.full(B, -1)
+    reached, horizon = None, None
+    for a in range(0, T, 64):
+        sl = slice(a, a + 64)
+        res = classify_series(
+            fe[:, sl],
+            te[:, sl],
+            te[:, sl],
+            tw[:, sl],
+            md[:, sl],
+            vis[:, sl],
+            crit,
+            carry,
+            n_dec,
+            hold,
+        )
+        live = codes < 0  # undecided before this window
+        new = live & (res.code >= 0)
+        codes[new], its[new] = res.code[new], res.iteration[new]
+        reached = res.reached if reached is None else np.where(live, res.reached, reached)
+        horizon = res.horizon if horizon is None else np.where(live, res.horizon, horizon)
+        carry = res.carry
+    members = list(Outcome)
+    for b in range(B):
+        st = MonitorState()
+        for k in range(T):
+            st = update(
+                st, MonitorSample(k, fe[b, k], 0.0, 0.0, 1e-3, 1.0, True), crit, int(n_dec[b]), hold
+            )
+            if st.outcome is not None:
+                break
+        assert members[codes[b]] is st.outcome and its[b] == st.outcome_iteration, b
+        assert reached[b] == (-1 if st.reached_iteration is None else st.reached_iteration)
+        assert horizon[b] == st.horizon
+
+
+def test_the_observed_rate_of_a_batch_is_the_rate_of_each_run():
+    from controllers.outcome import observed_rate
+
+    rng = np.random.default_rng(3)
+    B, T = 12, 400
+    k = np.arange(T)
+    fe = np.exp(rng.uniform(-0.05, 0.01, (B, 1)) * k) * rng.uniform(0.5, 4, (B, 1))
+    fe += 1e-3 * np.exp(-0.3 * k)
+    end = rng.integers(50, T, B)
+    rate, a, b = observed_rate(fe, 0.04, end, 5e-5, 5.0)
+    for i in range(B):
+        r1, a1, b1 = observed_rate(fe[i, : end[i]], 0.04, end[i], 5e-5, 5.0)
+        assert (a1[0], b1[0]) == (a[i], b[i])
+        assert r1[0] == pytest.approx(rate[i], rel=1e-12, nan_ok=True)
+    # a pure exponential: the slope exactly
+    r, _, _ = observed_rate(2.0 * 0.99**k, 0.04, T, 1e-6, 5.0)
+    assert r[0] == pytest.approx(np.log(0.99) / 0.04, rel=1e-10)
+    # nothing in the band: not measurable
+    r, a, _ = observed_rate(np.full(T, 1e-9), 0.04, T, 1e-6, 5.0)
+    assert np.isnan(r[0]) and a[0] == -1

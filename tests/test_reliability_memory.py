@@ -155,13 +155,14 @@ class CountImages:
 
 def test_the_loop_keeps_no_frame_and_no_image():
     """Every frame of a 300-step run carries a 0.9 MB image: as the run ends, at most the
-    last two are alive (the frame of the last step and the one the rig observed after it).
+    last two are alive (301 frames: the teaching one, the start and one per step but the last,
+    which ends the run at the cap).
     (Before: the trace builder kept every StepRecord, hence every frame and its image: 301
     of 302 alive, 277 MB, until the run returned.)"""
     rig = ImageRig(FreeCamera(SQUARE, K, 640, 480, 0.05, "exp"))
     count = CountImages(rig)
     res = free_run(300, observers=(count,), rig=rig)
-    assert len(rig.images) == 302 and count.alive <= 2, count.alive
+    assert len(rig.images) == 301 and count.alive <= 2, count.alive
     assert res.trace.iterations == 300
 
 

@@ -258,6 +258,14 @@ def test_batch_equals_single_runs_for_every_law(choice):
         )
         assert res.outcomes[b] is single.outcome
         assert res.outcome_iteration[b] == single.outcome_iteration
+        st = single.state
+        assert res.reached_iteration[b] == (
+            -1 if st.reached_iteration is None else st.reached_iteration
+        )
+        assert res.horizon[b] == st.horizon
+        assert res.decide_steps[b] == single.setup.rule.decide_steps
+        assert (res.rate_window_start[b], res.rate_window_end[b]) == st.rate_window
+        assert res.observed_rate[b] == pytest.approx(st.observed_rate, rel=1e-6, nan_ok=True)
         m = single.iterations
         np.testing.assert_allclose(
             res.feature_error_px[b, :m], single.trace.feature_error_px, rtol=1e-7, atol=1e-9
@@ -308,9 +316,15 @@ def test_hold_to_end_counts_convergence_only_if_it_lasts():
     fe = [5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5]
     for k, f in enumerate(fe):
         st = rule.update(st, MonitorSample(k, f, 0.0, 0.0, 1.0, 1.0, True))
-    assert st.outcome is None  # not decided early: convergence must last to the end
-    final = rule.final(st, len(fe))
-    assert final.outcome is Outcome.CONVERGED and final.outcome_iteration == 3
+        if k < 9:
+            assert st.outcome is None  # not decided early: convergence must last to the end
+    assert st.outcome is Outcome.CONVERGED and st.outcome_iteration == 9
+    assert st.reached_iteration == 1
+    # flat error: the observed rate is 0, a growing mode cannot be excluded -> not left yet
+    assert rule.final(st, len(fe), np.array(fe)).outcome is Outcome.NOT_LEFT_YET
+    decaying = np.array([5, *np.geomspace(0.5, 0.4, 9)])
+    final = rule.final(st, len(fe), decaying)
+    assert final.outcome is Outcome.CONVERGED and final.observed_rate < 0
     st2 = MonitorState()
     for k, f in enumerate([*fe[:-2], 5, 5]):
         st2 = rule.update(st2, MonitorSample(k, f, 0.0, 0.0, 1.0, 1.0, True))
