@@ -9,6 +9,12 @@ start pose, measures every period and evaluates the certificate every ``check_ev
 soon as it holds the camera goes back along the same planned motion and the servo starts where
 the scenario starts; when the allowed motion is used up (or a point is lost) it is refused.
 
+The certified servo's depth source (:func:`certified_source`) is the certified estimate itself,
+carried by the known motion — never an estimate updated after the certificate: the on-line
+filter fed the servo's own image motion is biased (near the goal the motion is caused by the
+detection noise it is regressed on) and drifts out of its certified bound (measured on the
+rendered Panda: +4 % after 60 servo periods, +10 % after 600).
+
 ``observe(step)`` (optional) sees every exploration step (:class:`ExplorationStep`): the
 recorder draws the robot, the image, the path and the estimates with their bounds.
 """
@@ -82,8 +88,9 @@ class ExplorationStep:
 class ExplorationResult:
     """How the exploration ended: every check, the view at which the certificate held (None:
     refused), the estimate (offline: a DepthEstimate; online: the filter's DepthState), the
-    last frame, the number of periods observed (there and back), why it stopped, and the
-    on-line filter that made the estimate (None: offline)."""
+    last frame, the number of periods observed (there and back), why it stopped, the
+    on-line filter that made the estimate (None: offline) and, for it, the certified view's
+    known pose T_world_cam (4×4) and its points ŝ (n, 2) (None: offline or not certified)."""
 
     checks: tuple[Check, ...]
     certified_view: int | None
@@ -92,6 +99,8 @@ class ExplorationResult:
     steps: int
     reason: str
     source: InverseDepthFilter | None = None
+    certified_pose: np.ndarray | None = None
+    certified_points: np.ndarray | None = None
 
     @property
     def certified(self) -> bool:
@@ -230,7 +239,10 @@ def explore(
         if check is not None and check.certificate.holds:
             frame = go_back(rig, sensor, frame, meas, -twist, k, observe)
             reason = f"certified at view {k}"
-            return ExplorationResult(tuple(checks), k, est, frame, 2 * k + 1, reason, source)
+            pose, points = (None, None) if source is None else views[-1]
+            return ExplorationResult(
+                tuple(checks), k, est, frame, 2 * k + 1, reason, source, pose, points
+            )
         if k == n:
             break
         cmd = rig.plan(frame, twist)
@@ -258,20 +270,40 @@ def go_back(rig, sensor, frame: Frame, previous, twist: np.ndarray, steps: int, 
 
 
 # --- the certified servo's depth source ---------------------------------------------------------
-class ContinuedFilter:
-    """A depth source that starts from a given state: the on-line filter after exploring."""
+@dataclass(frozen=True, eq=False)
+class CarriedCertified:
+    """The on-line filter's certified estimate, frozen when the certificate held and carried by
+    the known motion: the points X_i = ẑ_i (ŝ_i, 1) of the certified view, put in the world by
+    that view's known pose; ẑ(t)_i is the depth of X_i in the camera at the pose carried from
+    the servo's start T_world_cam_start by the measured motion (``DepthInput.motion``, the
+    rig's calibrated poses). ẑ* at s* is the certified ẑ itself (the exploration translates in
+    the image plane, which leaves the depths unchanged). The memo is the pose T_world_cam(t)."""
 
-    def __init__(self, source: InverseDepthFilter, state: DepthState) -> None:
-        self.source, self.state = source, state
+    z_certified: np.ndarray
+    X_world: np.ndarray
+    T_world_cam_start: np.ndarray
+    description: str = "on-line filter, certified estimate carried by the known motion"
+
+    @classmethod
+    def from_exploration(cls, ex: ExplorationResult, T_world_cam_start: np.ndarray):
+        z = np.asarray(ex.estimate.z_hat, dtype=float)
+        s = np.asarray(ex.certified_points, dtype=float)
+        X_cam = z[:, None] * np.column_stack([s, np.ones(len(s))])
+        T = np.asarray(ex.certified_pose, dtype=float)
+        X_world = X_cam @ T[:3, :3].T + T[:3, 3]
+        return cls(z.copy(), X_world, np.asarray(T_world_cam_start, dtype=float).copy())
 
     def initial(self, s_hat_star, z_star) -> DepthState:
-        return self.state
+        return DepthState(self.z_certified.copy(), self.T_world_cam_start)
 
-    def update(self, state, inp):
-        return self.source.update(state, inp)
+    def update(self, state: DepthState, inp: DepthInput) -> DepthState:
+        T = state.memo if inp.motion is None else state.memo @ np.asarray(inp.motion, float)
+        Ti = invert(T)
+        Z = self.X_world @ Ti[2, :3] + Ti[2, 3]
+        return DepthState(np.maximum(Z, 1e-6), T)
 
     def describe(self) -> str:
-        return self.source.describe() + " (continued from the exploration)"
+        return self.description
 
 
 @dataclass(frozen=True)
@@ -294,11 +326,13 @@ class CarriedFromStart:
 
 
 def certified_source(choice: InteractionChoice, ex: ExplorationResult, T_end: np.ndarray):
-    """The depth source of the certified servo: the on-line filter continued; for the offline
-    estimate, ẑ* for DESIRED and the triangulated points carried by the motion from the
-    exploration's end pose ``T_end`` (T_world_cam, 4×4) for CURRENT / MEAN."""
+    """The depth source of the certified servo, from the certified estimate only (module
+    docstring): the on-line filter's estimate carried by the known motion from the servo's
+    start ``T_end`` (T_world_cam, 4×4: where the exploration ended); for the offline estimate,
+    ẑ* for DESIRED and the triangulated points carried by the motion from ``T_end`` for
+    CURRENT / MEAN."""
     if ex.source is not None:
-        return ContinuedFilter(ex.source, ex.estimate)
+        return CarriedCertified.from_exploration(ex, T_end)
     if choice is InteractionChoice.DESIRED:
         return ExplicitDepth(tuple(float(z) for z in ex.estimate.z_hat))
     T_start = invert(ex.estimate.T_world_cam_star) @ T_end

@@ -480,3 +480,35 @@ def predict_batch_at(eq: Equilibrium) -> BatchVerdict:
     mu = _mu(eq.s, eq.z_hat)
     delta = _psi(eq.z_hat / eq.z, np.argmax(mu, axis=-1)) - 1.0  # δ_j = 0
     return BatchVerdict(max_real, rh, (mu * np.abs(delta)).sum(axis=-1), eig)
+
+
+def dominant_share(eq: Equilibrium, s_hat_start: np.ndarray, gain: float, period: float, k):
+    """How much of the linearised error the dominant mode carries at iteration k (0…1).
+
+    Near s* the sampled loop is e_{k+1} = A e_k, A = I + λΔt Q (Q of eq. 8 in the task-error
+    coordinates e = L̂⁺(ŝ − ŝ*), eq. 6), and s − s* = −L Q⁻¹ e. The start's error
+    e_0 = L̂*⁺(ŝ_0 − ŝ*) (``s_hat_start`` (..., n, 2): ŝ at the start pose) is split on the
+    eigenvectors of A; the share is ‖s − s*‖ of the modes of largest |α| (a complex pair counts
+    as one) over ‖s − s*‖ of all modes, at iteration ``k`` (..., an int array; < 0 gives NaN).
+    A rate observed on ‖p − p*‖ is the dominant one only where this share is near 1: a start
+    that hardly excites the slowest mode shows the next one first. Batched over leading axes.
+    """
+    Q = closed_loop_matrix_at(eq)
+    L_hat_pinv = checked_pseudo_inverse(eq.s_hat, eq.z_hat)
+    ds = (np.asarray(s_hat_start, dtype=float) - eq.s_hat).reshape(*eq.s_hat.shape[:-2], -1)
+    e0 = (L_hat_pinv @ ds[..., None])[..., 0]
+    alpha, V = np.linalg.eig(np.eye(6) + float(gain) * float(period) * Q)
+    c = np.linalg.solve(V, e0[..., None].astype(complex))[..., 0]
+    mag = np.abs(alpha)
+    top = mag.max(axis=-1, keepdims=True)
+    dom = mag >= top * (1.0 - 1e-9)
+    k = np.asarray(k)
+    kk = np.maximum(k, 0)[..., None]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        scaled = (alpha / top) ** kk  # relative to the dominant |α|^k: no overflow
+        M = -interaction_matrix_unchecked(eq.s, eq.z) @ np.linalg.inv(Q)
+        modes = M.astype(complex) @ (V * (c * scaled)[..., None, :])  # (..., 2n, 6)
+        total = np.linalg.norm(modes.sum(axis=-1).real, axis=-1)
+        lead = np.linalg.norm(np.where(dom[..., None, :], modes, 0).sum(axis=-1).real, axis=-1)
+        share = lead / total
+    return np.where(k >= 0, share, np.nan)

@@ -71,3 +71,24 @@ def test_measured_twist_inverts_the_exponential_to_first_order():
     v = measured_twist(np.eye(4), T1, 0.02)
     np.testing.assert_allclose(v[3:], xi[3:], rtol=1e-9)
     assert v[:3] == pytest.approx(xi[:3], rel=1e-3)
+
+
+def test_the_online_servo_uses_the_certified_estimate_carried_by_the_known_motion():
+    """The on-line filter certifies during the exploration; the servo's ẑ(t) is that certified
+    estimate carried by the measured motion (not the filter updated in closed loop, which drifts
+    out of its bound on the rendered Panda): it stays within the certified bounds all along."""
+    from controllers.exploration import CarriedCertified
+
+    rig, sensor, setup = paper_setup()
+    plan = ExplorationPlan(method="online", max_motion_m=0.15)
+    ex = explore(rig, sensor, setup, plan, np.random.default_rng(0))
+    assert ex.certified and ex.certified_pose is not None and ex.certified_points is not None
+    depth = certified_source(InteractionChoice.CURRENT, ex, known_pose(rig, ex.frame))
+    assert isinstance(depth, CarriedCertified)
+    law = LawConfig("current", 5.0)
+    s2 = prepare(rig, sensor, depth, law, setup.rule, np.eye(4), ex.frame.T_world_cam)
+    np.testing.assert_allclose(s2.z_hat_star, ex.estimate.z_hat)  # ẑ* is the certified ẑ
+    res = servo(rig, sensor, s2)
+    assert res.outcome.value == "converged"
+    rel = np.abs(res.trace.z_hat / res.trace.depths - 1)
+    assert np.all(rel <= ex.final.bounds[None, :]), rel.max(axis=0)

@@ -5,6 +5,7 @@ in one line; and a scenario is resolved once (the plan), so it does not travel d
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -21,7 +22,21 @@ ROOT = Path(__file__).resolve().parent.parent
 CASES = sorted(p.stem for p in CASES_DIR.glob("*.toml"))
 #: cases whose outcome is also checked with rendered features and OpenCV in the loop (the
 #: paper cases and the rescues; the demos and planar cases run rendered in test_closed_loop)
-RENDERED = ("paper_unstable", "paper_stable", "rescue_offline", "rescue_planar", "rescue_refused")
+RENDERED = (
+    "paper_unstable",
+    "paper_stable",
+    "rescue_offline",
+    "rescue_online",
+    "rescue_planar",
+    "rescue_refused",
+)
+#: each rescue file → the case it rescues (same target, start and guess), whose criteria it uses
+TWINS = {
+    "rescue_offline": "paper_unstable",
+    "rescue_online": "paper_unstable",
+    "rescue_planar": "planar_red",
+    "rescue_refused": "paper_unstable",
+}
 
 
 def run_file(name: str, out: Path, *extra: str) -> dict:
@@ -42,22 +57,44 @@ def test_every_case_file_runs_with_its_declared_outcome_ideal_features(name, tmp
         assert s["outcome"] == scn.expected.value, s["reason"]
 
 
+def twin_criteria(name: str, opts: RunOptions) -> dict:
+    """The criteria the twin of rescue ``name`` is judged by under ``opts``, with the rescue's
+    law (the floor is measured with the run's law: rescue_online servoes with CURRENT L̂), as
+    the JSON reports them; the budget (``steps``) is each file's own."""
+    rescue, twin = load_case(name), load_case(TWINS[name])
+    law = {"choice": rescue.choice, "gain": rescue.gain, "limit": rescue.limit}
+    crit = make_plan(dataclasses.replace(twin, **law), opts).settings["criteria"]
+    return {k: v for k, v in crit.items() if k != "max_iterations"}
+
+
+@pytest.mark.parametrize("name", sorted(TWINS))
+def test_every_rescue_file_has_its_twins_criteria(name):
+    rescue, twin = load_case(name), load_case(TWINS[name])
+    assert rescue.criteria == twin.criteria and rescue.hold_convergence == twin.hold_convergence
+    assert (rescue.target.name, rescue.initial_translation, rescue.initial_rotation) == (
+        twin.target.name,
+        twin.initial_translation,
+        twin.initial_rotation,
+    )
+    assert repr(rescue.depth) == repr(twin.depth)  # the guess the rescue replaces
+
+
 @pytest.mark.render
 @pytest.mark.parametrize("name", RENDERED)
 def test_paper_and_rescue_cases_keep_their_outcome_with_rendered_features(name, tmp_path):
+    """With rendered features and OpenCV in the loop; every rescue (rescue_refused stays
+    refused) at its twin's criteria: the same file criteria and the same measured rule."""
     scn = load_case(name)
     s = run_file(name, tmp_path)
     assert s["options"]["ideal_features"] is False
+    floor = s["options"]["noise_floor"]
+    assert floor is not None and floor["feature_px"] > 0
     assert s["outcome"] == scn.expected.value, s["reason"]
-
-
-def test_the_rendered_online_rescue_is_reported_as_it_ends(tmp_path):
-    """rescue_online declares `converged`; with rendered dots its CURRENT-L̂ servo does not
-    settle within its budget (docs/estimation.md): the runner reports what the physics did,
-    and this test says so, so that a fix shows up here."""
-    s = run_file("rescue_online", tmp_path)
-    assert s["estimation"]["certified"]
-    assert s["outcome"] in ("converged", "iteration_cap"), s["reason"]
+    if name in TWINS:
+        crit = {k: v for k, v in s["options"]["criteria"].items() if k != "max_iterations"}
+        assert crit == twin_criteria(name, RunOptions()), name
+        if name != "rescue_refused":
+            assert s["estimation"]["certified"] and s["observed_stable"] is True
 
 
 UNHONOURED = {
@@ -97,8 +134,6 @@ def test_a_section_the_world_cannot_honour_is_refused_in_one_line(what, tmp_path
 
 
 def test_the_python_api_refuses_what_the_world_cannot_honour():
-    import dataclasses
-
     scn = load_case("free_paper_stable")
     with pytest.raises(ConfigurationError, match="features"):
         make_plan(dataclasses.replace(scn, features="rendered"), RunOptions())
@@ -117,8 +152,6 @@ def scenario_trace(scn, opts: RunOptions) -> tuple[list[tuple[str, str]], list[s
     fields: target, camera, depth, law, criteria, poses, …) as an argument (``self`` counts):
     (callee module, caller module) of each, in call order, in the project's modules; and the
     modules of the calls that receive the Scenario object itself."""
-    import dataclasses
-
     parts = {id(scn)}
     for f in dataclasses.fields(scn):
         v = getattr(scn, f.name)

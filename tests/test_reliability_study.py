@@ -23,8 +23,9 @@ from scenarios.core.scenario_file import case_path
 from scenarios.study import cli as study_cli
 from scenarios.study import identity
 from scenarios.study import report as study_report
-from scenarios.study.dataset import TIMING_COLUMNS, part_path, read_dataset
+from scenarios.study.dataset import MANIFEST, REJECTED, TIMING_COLUMNS, part_path, read_dataset
 from scenarios.study.execute import execute
+from scenarios.study.report import REPORT
 from scenarios.study.spec_file import MAX_CHUNKS, MAX_RUNS, load_study
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -97,7 +98,7 @@ def test_a_changed_base_scenario_is_refused_on_resume(tmp_path, done, capsys):
 
 def test_the_hash_covers_the_code_version(tmp_path, done, monkeypatch):
     spec, out, _ = done
-    m = json.loads((out / "study.json").read_text())
+    m = json.loads((out / MANIFEST).read_text())
     assert set(m["hash_parts"]) == {"spec", "base", "code"}
     assert m["code_version"]["package"] and m["code_version"]["source"]
     monkeypatch.setattr(identity, "code_version", lambda: {"package": "9.9", "source": "x"})
@@ -115,7 +116,7 @@ def test_a_part_from_another_study_is_not_counted(tmp_path, done, capsys):
     res = execute(load_study(spec), out, workers=0, resume=True, progress=False)
     assert (res.computed, res.skipped) == (1, 1)
     assert rows(out).equals(ref)
-    assert [p.name for p in (out / "rejected").iterdir()] == ["part-000001.parquet"]
+    assert [p.name for p in (out / REJECTED).iterdir()] == ["part-000001.parquet"]
 
 
 def test_duplicated_and_out_of_range_parts_are_refused(tmp_path, done, capsys):
@@ -133,7 +134,7 @@ def test_duplicated_and_out_of_range_parts_are_refused(tmp_path, done, capsys):
     res = execute(load_study(spec), out, workers=0, resume=True, progress=False)
     assert res.computed == 1 and not part_path(out, 7).exists()
     assert rows(out).equals(ref)
-    assert sorted(p.name for p in (out / "rejected").iterdir()) == [
+    assert sorted(p.name for p in (out / REJECTED).iterdir()) == [
         "part-000001.parquet", "part-000007.parquet"]  # fmt: skip
 
 
@@ -158,7 +159,7 @@ def test_a_part_with_corrupt_pages_is_recomputed_and_refused_by_the_report(done,
 )
 def test_a_corrupt_or_foreign_manifest_is_one_line(done, capsys, text):
     spec, out, _ = done
-    (out / "study.json").write_text(text)
+    (out / MANIFEST).write_text(text)
     one_line_exit_2(capsys, lambda: study_report.main([str(out)]))
     one_line_exit_2(
         capsys, lambda: study_cli.main([str(spec), "--out", str(out), "--workers", "0", "--resume"])
@@ -202,7 +203,7 @@ def test_levels_that_cannot_run_are_refused_at_load(tmp_path, capsys, factor, ke
     one_line_exit_2(
         capsys, lambda: study_cli.main([str(spec), "--out", str(out), "--workers", "0"])
     )
-    assert not out.exists()  # refused before study.json
+    assert not out.exists()  # refused before its manifest
 
 
 def test_an_extreme_base_start_is_one_line(tmp_path):
@@ -261,7 +262,7 @@ def test_report_of_a_read_only_data_set_is_one_line_or_goes_to_out(tmp_path, don
     out.chmod(0o555)
     try:
         err = one_line_exit_2(capsys, lambda: study_report.main([str(out)]))
-        assert "--out" in err and not (out / "report").exists()
+        assert "--out" in err and not (out / REPORT).exists()
         rep = tmp_path / "rep"
         assert study_report.main([str(out), "--out", str(rep)]) == 0
         assert (rep / "summary.md").is_file() and (rep / "convergence.png").is_file()

@@ -44,8 +44,12 @@ def test_stable_case_converges_and_agrees(layout):
     v = predict(layout.s_star, layout.stable.z, layout.stable.z_hat)
     res = run(pc.free_paper("stable"), RunOptions())
     assert v.stable and res.prediction.stable and res.result.prediction_agrees
-    assert res.outcome is Outcome.CONVERGED and res.outcome_iteration == 33  # the README's
-    assert res.trace.feature_error_px[-1] == pytest.approx(0.0186, abs=5e-5)
+    # the README's: first within tolerance at 24, decided at 63, when ‖p − p*‖ fell below
+    # tol / F = 5e-5 px (nothing the horizon could still reveal), decaying
+    st = res.result.state
+    assert res.outcome is Outcome.CONVERGED and res.outcome_iteration == 63
+    assert st.reached_iteration == 24 and st.observed_rate < 0
+    assert res.trace.feature_error_px[-1] == pytest.approx(4.89e-5, rel=1e-3)
     assert np.linalg.norm(res.trace.translation_error[-1]) < 1e-4
 
 

@@ -253,7 +253,8 @@ def test_report_counts_match_the_data(tmp_path):
     spec = load_study(write(tmp_path, SMALL.replace("roll_deg = { uniform = [0.0, 60.0] }", "")))
     execute(spec, tmp_path / "d", workers=0, progress=False)
     d, pngs = report(tmp_path / "d")
-    assert [p.name for p in pngs] == ["convergence.png"] and pngs[0].stat().st_size > 10_000
+    assert [p.name for p in pngs] == ["convergence.png", "rates.png"]
+    assert all(p.stat().st_size > 10_000 for p in pngs)
     table = read_dataset(tmp_path / "d").to_pylist()
     c = confusion(d, "desired")
     want = {}
@@ -262,7 +263,7 @@ def test_report_counts_match_the_data(tmp_path):
             key = ("stable" if r["pred_stable"] else "unstable", r["outcome"])
             want[key] = want.get(key, 0) + 1
     assert c == want and sum(c.values()) == 18
-    text = (tmp_path / "d" / "report" / "summary.md").read_text()
+    text = (tmp_path / "d" / "_report" / "summary.md").read_text()
     k = sum(1 for r in table if r["interaction"] == "mean" and r["depth_error"] == 0.25
             and r["outcome"] == "converged")  # fmt: skip
     lo, hi = wilson(k, 6)

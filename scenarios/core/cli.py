@@ -213,14 +213,20 @@ TERMINATING = tuple(
 _received: list[str] = []  # the signal that ended this process's run, once one has
 
 
+def _ignore(signum, frame) -> None:
+    """A signal after the first: nothing to do (the run is already ending)."""
+
+
 def _terminate(signum, frame):
     """The first SIGINT/SIGTERM/SIGHUP ends the run like Ctrl-C (its outputs written): a run
     in progress answers it at its next step (scenarios.core.runner.STOP), anything else gets a
     KeyboardInterrupt now. Every later one is ignored until the process ends, so the wind-down
     (the recorder's close, the commit) completes, and the exit status stays 130 even during
     the interpreter's exit."""
-    for sig in TERMINATING:
-        signal.signal(sig, signal.SIG_IGN)
+    for sig in TERMINATING:  # a Python no-op, not SIG_IGN: a signal already caught by the C
+        # handler but not yet dispatched would otherwise raise "Signal N ignored due to race
+        # condition" (OSError) wherever the interpreter is, e.g. inside a thread's wait
+        signal.signal(sig, _ignore)
     name = signal.Signals(signum).name
     _received.append(name)
     if not STOP.request(name):
@@ -251,12 +257,19 @@ def interrupted_line(prog: str, written: Sequence[Path], out: Path, failed: str 
 
 
 def run_scenarios(
-    parser: argparse.ArgumentParser, scenarios: Sequence[Scenario], args: argparse.Namespace
+    parser: argparse.ArgumentParser,
+    scenarios: Sequence[Scenario],
+    args: argparse.Namespace,
+    *,
+    options: RunOptions | None = None,
+    done: Callable | None = None,
 ) -> int:
     """Validate everything and plan every run (each refusal before any work), then execute
-    each plan; the exit status."""
+    each plan; the exit status. ``options``: instead of the command line's
+    (:func:`options_from_args`); ``done``: called with each run's
+    :class:`~scenarios.core.runner.RunResult`."""
     try:
-        opts = options_from_args(args)
+        opts = options_from_args(args) if options is None else options
         plans = [make_plan(apply_overrides(s, args), opts) for s in scenarios]
         for plan in plans:
             check_name(opts.out, plan.name)
@@ -267,7 +280,7 @@ def run_scenarios(
     previous = handle_termination()
     written: list[Path] = []
     try:
-        return _run_plans(parser, plans, opts, args, written)
+        return _run_plans(parser, plans, opts, args, written, done)
     except KeyboardInterrupt as exc:
         written += getattr(exc, "written", ())
         failed = getattr(exc, "recording_error", None)
@@ -279,7 +292,7 @@ def run_scenarios(
                 signal.signal(sig, handler)
 
 
-def _run_plans(parser, plans, opts: RunOptions, args, written: list[Path]) -> int:
+def _run_plans(parser, plans, opts: RunOptions, args, written: list[Path], done=None) -> int:
     recordings = []
     for plan in plans:
         try:
@@ -291,6 +304,8 @@ def _run_plans(parser, plans, opts: RunOptions, args, written: list[Path]) -> in
             print(f"{parser.prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 2
         written += [p for p in (res.json_path, res.rrd_path) if p is not None]
+        if done is not None:
+            done(res)
         print(f"   → {res.json_path}" + (f", {res.rrd_path}" if res.rrd_path else ""))
         if res.rrd_path is not None:
             recordings.append(str(res.rrd_path))

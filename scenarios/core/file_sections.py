@@ -82,10 +82,10 @@ _CRITERIA = {
     "divergence_floor_px": ("divergence_floor_px", float, lambda v: v > 0, "a number > 0"),
     "max_translation_m": ("max_translation", float, lambda v: v > 0, "a number > 0"),
     "min_depth_m": ("min_depth", float, lambda v: v >= 0, "a number ≥ 0"),
+    "decide_factor": ("decide_factor", float, lambda v: v > 1, "a number > 1"),
 }
 #: The keys of [criteria].
 CRITERIA_KEYS = (*_CRITERIA, "dwell", "hold_to_end", "rendered_tolerance")
-_RENDERED_KEYS = ("feature_tol_px", "translation_tol_m", "rotation_tol_deg", "twist_dead")
 _GAIN_EXPECTED = "a number > 0 or a table {lambda_0, lambda_inf, slope}"
 _FAULT_KEYS = (
     "drop_rate",
@@ -350,7 +350,8 @@ def read_faults(top: Table, world: str) -> dict:
 
 def read_criteria(t: Table) -> dict:
     """[criteria] (:data:`CRITERIA_KEYS`; lengths in m, angles in degrees, errors in px) → the
-    Scenario's ``criteria``, ``hold_convergence`` and ``rendered_tolerance``."""
+    Scenario's ``criteria`` and ``hold_convergence``. The former ``rendered_tolerance`` table is
+    refused: the rendered tolerances are measured (:mod:`scenarios.core.noise_floor`)."""
     kw = {}
     for key, (name, convert, ok, expected) in _CRITERIA.items():
         if t.has(key):
@@ -363,16 +364,12 @@ def read_criteria(t: Table) -> dict:
         "criteria": OutcomeCriteria(**kw),
         "hold_convergence": t.take("hold_to_end", as_boolean, "true or false", False),
     }
-    if t.has("rendered_tolerance"):
-        r = t.table("rendered_tolerance", _RENDERED_KEYS)
-        values = list(_default("rendered_tolerance"))
-        for i, key in enumerate(_RENDERED_KEYS):
-            _, convert, ok, expected = _CRITERIA[key]
-            if r.has(key):
-                values[i] = convert(
-                    r.number(key, ok=lambda v, ok=ok: is_finite(v) and ok(v), expected=expected)
-                )
-        out["rendered_tolerance"] = tuple(values)
+    if t.has("rendered_tolerance"):  # issue 15: measured, no longer hand-set
+        raise ConfigurationError(
+            f"{t.source}: {t.path('rendered_tolerance')}: no longer read — a rendered run's "
+            "tolerances are max([criteria], c × the detection floor measured at the goal) "
+            "(scenarios/core/noise_floor.py); remove the table"
+        )
     return out
 
 

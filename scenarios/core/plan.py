@@ -5,6 +5,10 @@ choice that depends on the scenario and the options (the world and its rig facto
 ideal features, the pixel noise, the sensor and its faults, the law, the outcome rule and its
 budget, K̂, the start pose, the depth source, the estimation phase) is decided here, and every
 section that the world or mode cannot honour is refused here, in one line, before any work.
+
+A rendered run's tolerances come from the detection floor measured here, on the run's own rig,
+target and law (:mod:`scenarios.core.noise_floor`: a few seconds of servo with the exact depths
+at the goal, deterministic, measured once per process for the same inputs).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from controllers.lie import offset_pose
 from controllers.outcome import Outcome, OutcomeRule
 from controllers.rig import CameraRig
 from controllers.sensors import FaultConfig, IdealSensor, check_noise, with_faults, with_noise
+from scenarios.core.noise_floor import NoiseFloor, measure_noise_floor
 from scenarios.core.scenario import Scenario
 
 
@@ -93,7 +98,8 @@ class RunPlan:
 
     make_rig: builds the camera rig (a MuJoCo world only for the Panda), called once;
     sensor: the feature sensor (rendered dots or the projection, noise, faults); law / rule:
-    the IBVS law and the outcome rule (budget and rendered tolerance floors included); K_hat:
+    the IBVS law and the outcome rule (budget and the rendered floor's tolerances included);
+    noise_floor: the rendered-detection floor measured at the goal (None: ideal features); K_hat:
     the controller's intrinsics; depth: the depth source (the scenario's guess ẑ);
     estimation: the certify-then-servo phase (None: servo straight away); target_points:
     the target in the world (n, 3) m; target_plate: (T_world_target, plate size m) of a planar
@@ -112,6 +118,7 @@ class RunPlan:
     sensor: object
     law: LawConfig
     rule: OutcomeRule
+    noise_floor: NoiseFloor | None
     K_hat: Intrinsics
     T_world_cam_star: np.ndarray
     T_world_cam_start: np.ndarray
@@ -137,6 +144,9 @@ def make_plan(scn: Scenario, opts: RunOptions) -> RunPlan:
     refuse_unhonoured(scn)
     faults = scn.faults
     T_target = scn.T_world_target
+    make_rig = rig_factory(scn, opts.seed)
+    floor = rendered_floor(scn, make_rig) if rendered else None
+    rule = scn.rule(steps, rendered, floor)
     return RunPlan(
         name=scn.name,
         description=scn.description,
@@ -145,10 +155,11 @@ def make_plan(scn: Scenario, opts: RunOptions) -> RunPlan:
         noise_px=float(noise),
         steps=steps,
         seed=opts.seed,
-        make_rig=rig_factory(scn, opts.seed),
+        make_rig=make_rig,
         sensor=build_sensor(scn.camera.width, scn.camera.height, rendered, noise, faults),
         law=scn.law,
-        rule=scn.rule(steps, rendered),
+        rule=rule,
+        noise_floor=floor,
         K_hat=estimated_intrinsics(scn),
         T_world_cam_star=scn.T_world_cam_star,
         T_world_cam_start=offset_pose(
@@ -168,8 +179,46 @@ def make_plan(scn: Scenario, opts: RunOptions) -> RunPlan:
             "intrinsics_factors": list(scn.intrinsics_factors),
             "initial_translation_m": list(scn.initial_translation),
             "initial_rotation_deg": [math.degrees(a) for a in scn.initial_rotation],
+            "noise_floor": None if floor is None else floor.to_dict(),
+            "criteria": rule.criteria.to_dict(),
+            "hold_to_end": rule.hold_to_end,
         },
     )
+
+
+#: measured floors of this process, by everything they depend on (deterministic)
+_FLOORS: dict = {}
+
+
+def rendered_floor(scn: Scenario, make_rig: Callable[[], CameraRig]) -> NoiseFloor:
+    """The rendered-detection floor of ``scn`` at its goal (:func:`scenarios.core.noise_floor
+    .measure_noise_floor` with the plain rendered sensor, the scenario's law and K̂, on a rig of
+    ``make_rig``), measured once per process for the same target, pose, camera, rig and law."""
+    t, K_hat = scn.target, estimated_intrinsics(scn)
+    limit = None if scn.faults is None else scn.faults.joint_velocity_limit
+    key = (
+        t.name,
+        t.style,
+        t.points.tobytes(),
+        t.radii.tobytes(),
+        tuple(t.plate_size),
+        t.texture_px,
+        scn.T_world_target.tobytes(),
+        scn.T_world_cam_star.tobytes(),
+        repr(scn.camera),
+        scn.control_period,
+        repr(scn.dls),
+        limit,
+        repr(scn.law),
+        K_hat.K.tobytes(),
+    )
+    if key not in _FLOORS:
+        sensor = build_sensor(scn.camera.width, scn.camera.height, True, 0.0, None)
+        floor = measure_noise_floor(make_rig, sensor, scn.law, scn.T_world_cam_star, K_hat)
+        if len(_FLOORS) >= 64:  # a study's many layouts: keep the memo small
+            _FLOORS.clear()
+        _FLOORS[key] = floor
+    return _FLOORS[key]
 
 
 def refuse_unhonoured(scn: Scenario) -> None:

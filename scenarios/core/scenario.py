@@ -56,9 +56,10 @@ class Scenario:
     f(s, z) → ẑ); choice / gain / limit: the IBVS law; intrinsics_factors: K̂ = K with
     (fx, fy, cx, cy) multiplied by these; noise_px: Gaussian pixel noise σ on the measured
     points (seeded); criteria: the outcome monitor (its budget is ``steps``); hold_convergence:
-    convergence counts only if it still holds at the last step; rendered_tolerance: (px, m, rad,
-    dead twist) floors of the criteria with rendered features (detection noise); expected: the
-    outcome the scenario is meant to show (None: no claim); integrator: of the free camera.
+    convergence counts only if it still holds at the last step (with rendered features the
+    tolerances are raised to the detection floor measured when the run is planned:
+    :mod:`scenarios.core.noise_floor`); expected: the outcome the scenario is meant to show
+    (None: no claim); integrator: of the free camera.
     """
 
     name: str
@@ -88,7 +89,6 @@ class Scenario:
     dls: DLSConfig = field(default_factory=lambda: DLSConfig(joint_limit_margin=0.05))
     expected: Outcome | None = None
     hold_convergence: bool = False
-    rendered_tolerance: tuple[float, float, float, float] = (0.5, 1e-3, math.radians(0.05), 1e-4)
     integrator: str = "exp"
     #: certify-then-servo (controllers.estimation.ExplorationPlan): explore, estimate and
     #: certify ẑ first, then servo (None: servo straight away)
@@ -124,7 +124,6 @@ class Scenario:
             ("initial_translation", 3),
             ("initial_rotation", 3),
             ("intrinsics_factors", 4),
-            ("rendered_tolerance", 4),
         ):
             vals = _configured(as_real, getattr(self, key), key)
             if vals.shape != (size,) or not np.all(np.isfinite(vals)):
@@ -194,19 +193,19 @@ class Scenario:
     def law(self) -> LawConfig:
         return LawConfig(self.choice, self.gain, self.limit)
 
-    def rule(self, steps: int, rendered: bool) -> OutcomeRule:
-        """The outcome rule of a run of ``steps`` (rendered features raise the tolerances to
-        the detection noise floor ``rendered_tolerance``)."""
+    def rule(self, steps: int, rendered: bool = False, floor=None) -> OutcomeRule:
+        """The outcome rule of a run of ``steps``. ``floor``: the rendered-detection floor
+        measured at the goal (:class:`scenarios.core.noise_floor.NoiseFloor`), which raises the
+        tolerances to c × its values (:func:`scenarios.core.noise_floor.floored_criteria`); a
+        rendered run needs it (the plan measures it), ideal features have none."""
         from dataclasses import replace
 
-        c = replace(self.criteria, max_iterations=int(steps))
-        if rendered:
-            px, m, rad, twist = self.rendered_tolerance
-            c = replace(
-                c,
-                feature_tol_px=max(c.feature_tol_px, px),
-                translation_tol=max(c.translation_tol, m),
-                rotation_tol=max(c.rotation_tol, rad),
-                twist_dead=max(c.twist_dead, twist),
+        from scenarios.core.noise_floor import floored_criteria
+
+        if rendered and floor is None:
+            raise ConfigurationError(
+                f"{self.name}: a rendered run is judged against its measured detection floor "
+                "(scenarios.core.noise_floor.measure_noise_floor); pass floor="
             )
-        return OutcomeRule(c, hold_to_end=self.hold_convergence)
+        c = replace(self.criteria, max_iterations=int(steps))
+        return OutcomeRule(floored_criteria(c, floor), hold_to_end=self.hold_convergence)

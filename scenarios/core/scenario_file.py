@@ -32,9 +32,9 @@ Sections (all optional but ``[target]`` and ``[depth]``; an absent key takes the
   outlier_rate, outlier_px, joint_velocity_limit_rad_s (Panda only): faults injected at the
   sensor and the rig (:class:`controllers.sensors.FaultConfig`; rates per frame in [0, 1]);
 * ``[criteria]`` feature_tol_px, translation_tol_m, rotation_tol_deg, dwell, twist_dead,
-  divergence_factor, divergence_floor_px, max_translation_m, min_depth_m, hold_to_end and
-  rendered_tolerance = {feature_tol_px, translation_tol_m, rotation_tol_deg, twist_dead}
-  (the budget is ``steps``);
+  divergence_factor, divergence_floor_px, max_translation_m, min_depth_m, decide_factor and
+  hold_to_end (the budget is ``steps``; with rendered features the tolerances follow the floor
+  measured at the goal, :mod:`scenarios.core.noise_floor`);
 * ``[estimation]`` method, max_motion_mm, speed_mm_s, check_every, min_views, alpha,
   image_margin_px: certify-then-servo (:class:`controllers.estimation.ExplorationPlan`; absent:
   no estimation).

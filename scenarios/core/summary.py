@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from controllers.exploration import ExplorationResult
-from controllers.outcome import Outcome, departure_iteration
+from controllers.outcome import Outcome, departure_iteration, dominant_rates
 from controllers.servo import ServoResult, ServoSetup
 from controllers.stability import StabilityVerdict
 from scenarios.core.jsonio import strict
@@ -118,6 +118,7 @@ def run_summary(
                 "at_100": fe[100] if len(fe) > 100 else None,
                 "final": fe[-1] if len(fe) else None,
             },
+            "verdict": verdict_summary(result),
             "departure_iteration": departure_iteration(
                 np.linalg.norm(tr.translation_error, axis=1)
             ),
@@ -131,6 +132,28 @@ def run_summary(
             "fault_events": fault_events or {},
         }
     )
+
+
+def verdict_summary(result: ServoResult) -> dict:
+    """How the verdict was reached (controllers.outcome): the goal first reached, the horizon
+    of the predicted dominant mode, the rates predicted (continuous r_c and sampled r_s, 1/s)
+    and observed (1/s, with its window of iterations)."""
+    st, rule, pred = result.state, result.setup.rule, result.setup.prediction
+    gain = result.setup.law.gain(0.0)
+    r_c, r_s = dominant_rates(pred.eigenvalues, gain, rule.period)
+    return {
+        "reached_iteration": st.reached_iteration,
+        "horizon": st.horizon,
+        "decide_steps": rule.decide_steps if rule.decide_steps >= 0 else None,
+        "decide_factor": rule.criteria.decide_factor,
+        "hold_to_end": rule.hold_to_end,
+        "cap": rule.criteria.max_iterations,
+        "predicted_rate": float(r_c),
+        "predicted_rate_sampled": float(r_s),
+        "observed_rate": st.observed_rate,
+        "rate_window": None if st.rate_window[0] < 0 else list(st.rate_window),
+        "noise_floor_px": rule.criteria.noise_floor_px,
+    }
 
 
 def reason(result: ServoResult, exploration: ExplorationResult | None) -> str:
@@ -156,6 +179,10 @@ def console_summary(s: dict) -> str:
         f"(it. {fe['min_iteration']}), at 100 {f(fe['at_100'])} px, final {f(fe['final'])} px",
         f"   final camera error: {f(s['final_translation_error_mm'])} mm, "
         f"{f(s['final_rotation_error_deg'])}°; final ‖v‖ {f(s['final_twist_norm'])}",
+        f"   rates: predicted {f(s['verdict']['predicted_rate_sampled'], '+.4g')} s⁻¹ (sampled; "
+        f"λ max Re μ {f(s['verdict']['predicted_rate'], '+.4g')}), observed "
+        f"{f(s['verdict']['observed_rate'], '+.4g')} s⁻¹; horizon {s['verdict']['horizon']} of "
+        f"{s['verdict']['cap']} iterations",
         f"   prediction {'STABLE' if s['prediction']['stable'] else 'UNSTABLE'} vs observation "
         f"{s['outcome']}: {AGREE[s['prediction_agrees']]}"
         + (f"  [{s['error']}]" if s["error"] else ""),

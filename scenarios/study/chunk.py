@@ -18,13 +18,13 @@ import numpy as np
 import pyarrow as pa
 
 from controllers.batch import servo_batch
-from controllers.camera import project_to_pixels
+from controllers.camera import pixels_to_normalized, project_to_pixels
 from controllers.depth import PerturbedDepth
 from controllers.errors import IBVSError
 from controllers.ibvs import ConstantGain, InteractionChoice
 from controllers.lie import invert, so3_log
-from controllers.outcome import Outcome
-from controllers.stability import equilibrium_from_pixels, predict_batch_at
+from controllers.outcome import Outcome, dominant_rates
+from controllers.stability import dominant_share, equilibrium_from_pixels, predict_batch_at
 from scenarios.core.jsonio import strict
 from scenarios.core.runner import RunOptions, estimated_intrinsics, run
 from scenarios.study.dataset import SCHEMA
@@ -71,8 +71,18 @@ _EMPTY = {
     "pred_stable": None,
     "pred_routh_hurwitz": None,
     "pred_margin": None,
+    "pred_rate": None,
+    "pred_rate_sampled": None,
     "outcome_iteration": None,
     "iterations": 0,
+    "reached_iteration": -1,
+    "horizon": None,
+    "decide_steps": -1,
+    "cap": None,
+    "obs_rate": None,
+    "rate_window_start": -1,
+    "rate_window_end": -1,
+    "dominant_share": None,
     "final_feature_error_px": None,
     "final_translation_error_mm": None,
     "final_rotation_error_deg": None,
@@ -104,10 +114,12 @@ def free_rows(spec: StudySpec, rows: list[dict], probs: list[Problem]) -> list[d
         choice=str(r0["interaction"]), intrinsics_hat=K_hat,
         depth_ratio=gamma, noise_px=float(r0["noise_px"]),
         seeds=np.array([rows[i]["seed"] for i in ok]),
+        hold_to_end=scn.hold_convergence,
     )  # fmt: skip
     pred = goal_prediction(X, gamma, K, K_hat)
+    share = start_share(X, gamma, T0, K, K_hat, float(r0["gain"]), scn.control_period, res)
     rh, margin = pred.routh_hurwitz, pred.margin  # None when K̂ ≠ K
-    share = (time.perf_counter() - t0) / len(ok)
+    per_run = (time.perf_counter() - t0) / len(ok)
     for j, i in enumerate(ok):
         result[i] = {
             "n_points": len(probs[i].X),
@@ -115,15 +127,25 @@ def free_rows(spec: StudySpec, rows: list[dict], probs: list[Problem]) -> list[d
             "pred_stable": bool(pred.stable[j]),
             "pred_routh_hurwitz": None if rh is None else bool(rh[j]),
             "pred_margin": None if margin is None else strict(margin[j]),
+            "pred_rate": strict(res.predicted_rate[j]),
+            "pred_rate_sampled": strict(res.predicted_rate_sampled[j]),
             "outcome": res.outcomes[j].value,
             "outcome_iteration": int(res.outcome_iteration[j]),
             "iterations": int(res.iterations[j]),
+            "reached_iteration": int(res.reached_iteration[j]),
+            "horizon": int(res.horizon[j]),
+            "decide_steps": int(res.decide_steps[j]),
+            "cap": int(spec.steps),
+            "obs_rate": strict(res.observed_rate[j]),
+            "rate_window_start": int(res.rate_window_start[j]),
+            "rate_window_end": int(res.rate_window_end[j]),
             "final_feature_error_px": strict(res.final_feature_error_px[j]),
             "final_translation_error_mm": strict(1e3 * res.final_translation_norm[j]),
             "final_rotation_error_deg": strict(math.degrees(res.final_rotation_norm[j])),
             "min_feature_error_px": strict(res.min_feature_error_px[j]),
             "max_retreat_mm": strict(1e3 * res.max_retreat[j]),
-            "run_time_s": share,
+            "dominant_share": strict(share[j]),
+            "run_time_s": per_run,
         }
     return result
 
@@ -134,6 +156,18 @@ def goal_prediction(X: np.ndarray, gamma: np.ndarray, K, K_hat):
     p_star, _ = project_to_pixels(X, K.K)
     z = X[..., 2]
     return predict_batch_at(equilibrium_from_pixels(p_star, z, gamma * z, K.K, K_hat.K))
+
+
+def start_share(X, gamma, T0, K, K_hat, gain: float, period: float, res) -> np.ndarray:
+    """The dominant mode's share of the linearised error at each run's rate window
+    (:func:`controllers.stability.dominant_share`, from the start pose T0 (b, 4, 4))."""
+    p_star, _ = project_to_pixels(X, K.K)
+    z = X[..., 2]
+    Xc = np.einsum("bij,bnj->bni", T0[:, :3, :3].transpose(0, 2, 1), X - T0[:, None, :3, 3])
+    p0, _ = project_to_pixels(Xc, K.K)
+    eq = equilibrium_from_pixels(p_star, z, gamma * z, K.K, K_hat.K)
+    s_hat0 = pixels_to_normalized(p0, K_hat.K)
+    return dominant_share(eq, s_hat0, gain, period, res.rate_window_start)
 
 
 def intrinsics_factors(row: dict) -> tuple[float, float, float, float]:
@@ -180,18 +214,28 @@ def _panda_row(spec: StudySpec, row: dict, prob: Problem) -> dict:
         res = run(scn, opts).result
     except IBVSError:  # e.g. an unreachable start pose: the run could not start
         return {**empty, "outcome": Outcome.ERROR.value, "run_time_s": time.perf_counter() - t0}
-    tr, pred = res.trace, res.prediction
+    tr, pred, st, rule = res.trace, res.prediction, res.state, res.setup.rule
     fe = tr.feature_error_px
     sc = pred.sufficient
+    r_c, r_s = dominant_rates(pred.eigenvalues, float(row["gain"]), rule.period)
     return {
         "n_points": len(prob.X),
         "pred_max_real": pred.max_real,
         "pred_stable": pred.stable,
         "pred_routh_hurwitz": pred.routh_hurwitz,
         "pred_margin": None if sc is None else strict(sc.margin),
+        "pred_rate": strict(float(r_c)),
+        "pred_rate_sampled": strict(float(r_s)),
         "outcome": res.outcome.value,
         "outcome_iteration": res.outcome_iteration,
         "iterations": res.iterations,
+        "reached_iteration": -1 if st.reached_iteration is None else st.reached_iteration,
+        "horizon": st.horizon,
+        "decide_steps": rule.decide_steps,
+        "cap": int(spec.steps),
+        "obs_rate": strict(st.observed_rate),
+        "rate_window_start": st.rate_window[0],
+        "rate_window_end": st.rate_window[1],
         "final_feature_error_px": strict(fe[-1]) if len(fe) else None,
         "final_translation_error_mm": strict(1e3 * np.linalg.norm(tr.translation_error[-1])),
         "final_rotation_error_deg": strict(math.degrees(np.linalg.norm(tr.rotation_error[-1]))),

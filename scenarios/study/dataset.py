@@ -3,12 +3,17 @@
 A chunk's rows are one Arrow table of :data:`SCHEMA`, written by the client as
 ``part-<chunk>.parquet`` through a temporary name and a rename (a part is whole or absent),
 with CRC page checksums, and in its schema metadata the study hash, its chunk index and its
-run range. ``study.json`` (the manifest) records the study hash, its parts and the run count.
+run range. ``_study.json`` (the manifest, :data:`MANIFEST`) records the study hash, its parts,
+the run count and the study file (its path and text, so that a run can be replayed:
+:mod:`scenarios.study.replay`). Everything that is not a part starts with ``_`` (the
+manifest, ``_rejected/``, the report's ``_report/``) or ``.`` (a part being written), so that
+Parquet readers skip it: ``pyarrow.parquet.read_table(DIR)`` reads the folder as one table
+(docs/studies.md). A folder with the ``study.json`` of format 2 is refused as an older format.
 
 Nothing is counted unless it is verified (:func:`check_part`): a part is read whole, its pages
 checked against their checksums, its hash, chunk and run range against the manifest's, its run
 column against its range. ``--resume`` (:func:`prepare_out`) recomputes a part that fails (a
-foreign, duplicated, out-of-range or corrupt one is moved to ``rejected/`` first) and refuses a
+foreign, duplicated, out-of-range or corrupt one is moved to ``_rejected/`` first) and refuses a
 folder whose manifest is of another study (naming what changed: the study's values, the
 resolved base scenario, or the code) or unreadable; :func:`read_dataset` (the report) refuses
 any such part or manifest in one line.
@@ -28,28 +33,42 @@ from controllers.errors import ConfigurationError
 from scenarios.study.spec import FACTOR_NAMES, FACTORS, StudySpec
 
 _ARROW = {"number": pa.float64(), "integer": pa.int64(), "category": pa.string()}
-#: One row per run: its index, chunk and seed, every factor, the local prediction at s*
-#: (max Re eig Q, Routh–Hurwitz on Q11, Σμ|δ|: null when K̂ ≠ K), the outcome and its
-#: iteration, the final / extreme errors and the run time (s; a batch's time shared evenly).
+#: The columns after the factors: (name, Arrow type, meaning). Documented in docs/studies.md
+#: (tested); null where the value does not exist (a run that could not start, a rate that
+#: could not be measured).
+COLUMNS = (
+    ("n_points", pa.int64(), "points of the layout"),
+    ("pred_max_real", pa.float64(), "max Re eig Q at s* (the local prediction)"),
+    ("pred_stable", pa.bool_(), "pred_max_real < 0"),
+    ("pred_routh_hurwitz", pa.bool_(), "Routh–Hurwitz on Q11"),
+    ("pred_margin", pa.float64(), "Σμ|δ| (null when K̂ ≠ K)"),
+    ("pred_rate", pa.float64(), "r_c = λ max Re μ (1/s)"),
+    ("pred_rate_sampled", pa.float64(), "r_s = max ln|1 + λΔt μ| / Δt (1/s)"),
+    ("outcome", pa.string(), "controllers.outcome.Outcome's value"),
+    ("outcome_iteration", pa.int64(), "the iteration of the decision"),
+    ("iterations", pa.int64(), "iterations run"),
+    ("reached_iteration", pa.int64(), "first iteration within tolerance (−1: never)"),
+    ("horizon", pa.int64(), "iterations the rule allows (exclusive end)"),
+    ("decide_steps", pa.int64(), "N = ceil(ln F / (|r_s| Δt)) (−1: none)"),
+    ("cap", pa.int64(), "the study's step budget"),
+    ("obs_rate", pa.float64(), "observed rate of ‖p − p*‖ (1/s; null: not measurable)"),
+    ("rate_window_start", pa.int64(), "first iteration of its window (−1: none)"),
+    ("rate_window_end", pa.int64(), "last iteration of its window (−1: none)"),
+    ("dominant_share", pa.float64(), "dominant mode's share of ‖p − p*‖ (window start)"),
+    ("final_feature_error_px", pa.float64(), "‖p − p*‖ at the end (px)"),
+    ("final_translation_error_mm", pa.float64(), "‖t‖ at the end (mm)"),
+    ("final_rotation_error_deg", pa.float64(), "‖θu‖ at the end (°)"),
+    ("min_feature_error_px", pa.float64(), "closest approach ‖p − p*‖ (px)"),
+    ("max_retreat_mm", pa.float64(), "largest −t_z in the desired frame, start included (mm)"),
+    ("run_time_s", pa.float64(), "wall time (s; a batch's shared evenly)"),
+)
+#: One row per run: its index, chunk and seed, every factor, then :data:`COLUMNS`. Every
+#: column is typed here (the parts carry this schema, whatever their values: a column of nulls
+#: keeps its type).
 SCHEMA = pa.schema(
     [("run", pa.int64()), ("chunk", pa.int64()), ("seed", pa.int64())]
     + [(n, _ARROW[FACTORS[n].kind]) for n in FACTOR_NAMES]
-    + [
-        ("n_points", pa.int64()),
-        ("pred_max_real", pa.float64()),
-        ("pred_stable", pa.bool_()),
-        ("pred_routh_hurwitz", pa.bool_()),
-        ("pred_margin", pa.float64()),
-        ("outcome", pa.string()),
-        ("outcome_iteration", pa.int64()),
-        ("iterations", pa.int64()),
-        ("final_feature_error_px", pa.float64()),
-        ("final_translation_error_mm", pa.float64()),
-        ("final_rotation_error_deg", pa.float64()),
-        ("min_feature_error_px", pa.float64()),
-        ("max_retreat_mm", pa.float64()),
-        ("run_time_s", pa.float64()),
-    ]
+    + [(n, t) for n, t, _ in COLUMNS]
 )
 #: the columns that depend on the machine, not on the study (left out of comparisons)
 TIMING_COLUMNS = ("run_time_s",)
@@ -57,8 +76,10 @@ TIMING_COLUMNS = ("run_time_s",)
 
 #: the schema metadata of a part: the study hash, its chunk index, its runs "start:stop"
 META_HASH, META_CHUNK, META_RUNS = b"ibvs_study.hash", b"ibvs_study.chunk", b"ibvs_study.runs"
-#: the manifest's format (study.json "format")
-MANIFEST_FORMAT = 2
+#: the manifest's name, its format ("format"), and the name of the older format's manifest
+MANIFEST, MANIFEST_FORMAT, OLD_MANIFEST = "_study.json", 3, "study.json"
+#: where --resume moves the parts it refuses (a folder Parquet readers skip)
+REJECTED = "_rejected"
 _PART_NAME = re.compile(r"part-(\d{6})\.parquet")
 
 
@@ -156,15 +177,34 @@ def manifest(spec: StudySpec) -> dict:
         "steps": spec.steps,
         "grid": list(spec.grid_names),
         "replicates": spec.replicates,
+        "study_file": study_file(spec),
     }
 
 
+def study_file(spec: StudySpec) -> dict | None:
+    """The study file of ``spec`` (its absolute path and its text), None when it was not read
+    from a file: what :mod:`scenarios.study.replay` rebuilds a run from."""
+    path = Path(spec.source)
+    try:
+        return {"path": str(path.resolve()), "text": path.read_bytes().decode("utf-8")}
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+
+
 def read_manifest(out: Path) -> dict:
-    """The verified ``study.json`` of a study folder (ConfigurationError, one line: absent,
-    unreadable, not JSON, or not a manifest of scenarios/study.py)."""
-    mpath = Path(out) / "study.json"
+    """The verified manifest (:data:`MANIFEST`) of a study folder (ConfigurationError, one
+    line: no such folder, absent, of the older format, unreadable, not JSON, or not a manifest
+    of scenarios/study.py)."""
+    mpath = Path(out) / MANIFEST
+    if not Path(out).is_dir():
+        raise ConfigurationError(f"{out}: no such folder")
     if not mpath.is_file():
-        raise ConfigurationError(f"{out}: not a study folder (no study.json)")
+        if (Path(out) / OLD_MANIFEST).exists():
+            raise ConfigurationError(
+                f"{out}: a data set of an older format ({OLD_MANIFEST}; this version reads "
+                f"{MANIFEST}, format {MANIFEST_FORMAT}): run the study into a new --out"
+            )
+        raise ConfigurationError(f"{out}: not a study folder (no {MANIFEST})")
     try:
         m = json.loads(mpath.read_bytes().decode("utf-8"))
     except OSError as exc:
@@ -205,6 +245,11 @@ def _manifest_problem(m) -> str | None:
             return f"{key}: missing or wrong"
     if m["chunks"] != -(-m["total_runs"] // m["chunk_size"]):
         return "chunks ≠ total_runs / chunk_size"
+    f = m.get("study_file")
+    if f is not None and not (
+        isinstance(f, dict) and all(isinstance(f.get(k), str) for k in ("path", "text"))
+    ):
+        return "study_file: wrong"
     return None
 
 
@@ -221,8 +266,8 @@ def prepare_out(spec: StudySpec, out: Path, resume: bool, say=print) -> set[int]
     if the folder holds another study, or a study without --resume). With ``resume``, parts
     that fail :func:`check_part` are moved to ``rejected/`` (and are then recomputed)."""
     out = Path(out)
-    mpath = out / "study.json"
-    if mpath.exists():
+    mpath = out / MANIFEST
+    if mpath.exists() or (out / OLD_MANIFEST).exists():
         old = read_manifest(out)
         if old["study_hash"] != spec.study_hash:
             raise ConfigurationError(
@@ -236,7 +281,7 @@ def prepare_out(spec: StudySpec, out: Path, resume: bool, say=print) -> set[int]
             )
         good, bad = scan_parts(out, old)
         for path, why in bad:
-            rejected = out / "rejected"
+            rejected = out / REJECTED
             rejected.mkdir(exist_ok=True)
             dest = rejected / path.name
             n = 1
@@ -248,7 +293,7 @@ def prepare_out(spec: StudySpec, out: Path, resume: bool, say=print) -> set[int]
             say(f"--resume: {path.name}: {why}; moved to {dest.relative_to(out)}{again}")
         return set(good)
     if any(out.glob("part-*.parquet")):
-        raise ConfigurationError(f"--out {out}: holds Parquet parts but no study.json")
+        raise ConfigurationError(f"--out {out}: holds Parquet parts but no {MANIFEST}")
     out.mkdir(parents=True, exist_ok=True)
     tmp = mpath.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(manifest(spec), indent=1, allow_nan=False))
@@ -258,7 +303,7 @@ def prepare_out(spec: StudySpec, out: Path, resume: bool, say=print) -> set[int]
 
 def read_dataset(out: Path, manifest: dict | None = None) -> pa.Table:
     """Every part of a study folder as one table, sorted by run; each part verified against
-    the manifest (``study.json``, read if not given): ConfigurationError in one line for the
+    the manifest (:data:`MANIFEST`, read if not given): ConfigurationError in one line for the
     first that fails."""
     m = read_manifest(out) if manifest is None else manifest
     good, bad = scan_parts(out, m)

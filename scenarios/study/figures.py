@@ -1,5 +1,6 @@
 """The figures of a study's report (PNG): convergence against the depth error, basins of
-attraction over the start, the camera's retreat, and every data set's curves on one figure."""
+attraction over the start, the camera's retreat, the observed against the predicted rate, and
+every data set's curves on one figure."""
 
 from __future__ import annotations
 
@@ -8,7 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from scenarios.core import palette
-from scenarios.study.stats import Data, convergence_table, near_goal
+from scenarios.study.stats import (
+    RATE_BAND,
+    Data,
+    convergence_table,
+    near_goal,
+    rate_agreement,
+    rate_skip,
+)
 
 OUTCOME_COLOURS = {
     "converged": palette.STABLE,
@@ -169,4 +177,50 @@ def figure_compare(datas: list[Data], path: Path) -> Path:
             plot_convergence(ax, d, f"{d.label}: ", st)
     ax.set_title("P(converged) vs depth error, every data set")
     ax.legend(fontsize=8, loc="lower left")
+    return palette.save(fig, path)
+
+
+def figure_rates(d: Data, path: Path) -> Path | None:
+    """Observed against predicted (sampled) rate of the near-goal runs, the line y = x and the
+    ±5 % band, the runs whose mode is resolvable in colour (one per L̂), the others grey; the
+    share within the band in the title. None when the data set has no rates
+    (:func:`scenarios.study.stats.rate_skip`)."""
+    import matplotlib.pyplot as plt
+
+    if rate_skip(d) is not None:
+        return None
+    a = rate_agreement(d)
+    x, y = d.cols["pred_rate_sampled"].astype(float), d.cols["obs_rate"].astype(float)
+    shown = a["near"] & np.isfinite(x) & np.isfinite(y)
+    fig, ax = plt.subplots(figsize=(7.5, 6), layout="constrained")
+    vals = np.r_[x[shown], y[shown]] if shown.any() else np.r_[x[a["near"] & np.isfinite(x)]]
+    lo, hi = float(np.min(vals)), float(np.max(vals))
+    pad = 0.05 * (hi - lo) if hi > lo else max(abs(lo), 1.0) * 0.1
+    line = np.linspace(lo - pad, hi + pad, 200)
+    ax.fill_between(line, line - RATE_BAND * np.abs(line), line + RATE_BAND * np.abs(line),
+                    color="k", alpha=0.12, lw=0, label=f"±{100 * RATE_BAND:g} %")  # fmt: skip
+    ax.plot(line, line, "k--", lw=1, label="y = x")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.axvline(0, color="k", lw=0.5)
+    other = shown & ~a["resolvable"]
+    if other.any():
+        ax.scatter(x[other], y[other], s=12, facecolors="none", edgecolors="#999999",
+                   label="mode not resolvable within the budget")  # fmt: skip
+    for choice in d.levels("interaction"):
+        m = shown & a["resolvable"] & (d.cols["interaction"] == choice)
+        if m.any():
+            ax.scatter(x[m], y[m], s=14, color=CHOICE_COLOURS.get(choice, "k"), alpha=0.8,
+                       label=f"{choice.upper()} L̂")  # fmt: skip
+    n = int(a["resolvable"].sum())
+    k = int((a["resolvable"] & a["within"]).sum())
+    share = f"{k} of {n} ({100 * k / n:.1f} %)" if n else "no run"
+    title = f"{d.label}: observed vs predicted rate, near-goal runs"
+    ax.set_title(f"{title}\nwithin ±{100 * RATE_BAND:g} %: {share} of the resolvable runs",
+                 fontsize=10)  # fmt: skip
+    ax.set_xlabel("predicted rate r_s = max ln|1 + λΔt μ_i| / Δt (1/s)")
+    ax.set_ylabel("observed rate of ‖p − p*‖ (1/s)")
+    ax.set_xlim(lo - pad, hi + pad)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
     return palette.save(fig, path)

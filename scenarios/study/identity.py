@@ -15,9 +15,9 @@ The study hash (:func:`study_hash`) covers three parts, each a SHA-256 of a cano
   row-computing modules of ``scenarios/study/`` (spec, spec_file, probe, problem, chunk,
   dataset, identity) — not the report's.
 
-``study.json`` and every Parquet part carry the study hash; ``--resume`` and the report refuse
-what carries another (:mod:`scenarios.study.dataset`). The code part is the client's: the
-workers of a cluster must run the same commit (docs/studies.md).
+``_study.json`` (the manifest) and every Parquet part carry the study hash; ``--resume`` and
+the report refuse what carries another (:mod:`scenarios.study.dataset`). The code part is the
+client's: the workers of a cluster must run the same commit (docs/studies.md).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Usage: uv run scenarios/study_report.py DIR [DIR ...] [--out REPORT_DIR] [--readme]
 
-For each data set DIR (written by scenarios/study.py) it writes into DIR/report/ (with
+For each data set DIR (written by scenarios/study.py) it writes into DIR/_report/ (with
 ``--out REPORT_DIR``: into REPORT_DIR, or REPORT_DIR/<study name>/ with several DIRs; a data
 set in a read-only folder needs it):
 
@@ -12,9 +12,17 @@ set in a read-only folder needs it):
   × the other varying start / depth factor, one panel per L̂ (when roll_deg varies);
 * ``retreat.png``: the largest camera retreat along the optical axis (mm, median and 90 %
   range) against the rotation about the optical axis, at the desired distance;
+* ``rates.png``: the observed against the predicted (sampled) rate of the near-goal runs,
+  with y = x and the ±5 % band (a data set without rates: skipped, with a line saying why);
 * ``summary.md``: the outcome counts, P(converged) per cell with its interval, and for the
   near-goal runs (the base's start) the confusion table of the local prediction at s*
-  (max Re eig Q < 0) against the outcome, in both directions.
+  (max Re eig Q < 0) against the outcome (``not_left_yet`` among the outcomes), in both
+  directions; the share of the runs whose observed rate is within 5 % of the predicted one
+  and those outside; the most surprising runs (the outcome contradicts the prediction, the
+  largest retreats). Each run listed comes with the command that replays it
+  (``uv run scenarios/run.py --from-study DIR --run N``).
+
+The folder's name starts with ``_`` so that Parquet readers of DIR skip it.
 
 With several DIRs, ``--out`` (default out/studies/report) gets ``compare.png``: the
 convergence curves of every data set on one figure. ``--readme`` writes the headline findings
@@ -38,33 +46,38 @@ from scenarios.study.figures import (
     figure_basins,
     figure_compare,
     figure_convergence,
+    figure_rates,
     figure_retreat,
 )
-from scenarios.study.stats import Data, load, near_goal
+from scenarios.study.stats import Data, load, near_goal, rate_skip
 from scenarios.study.tables import (
     headline,
     headline_basins,
     md_confusion,
     md_convergence,
     md_counts,
+    rate_line,
     summary_md,
 )
 
 DOCS = README.parent / "docs" / "studies.md"
 SCRIPT = "scenarios/study_report.py"
+#: the report's folder in a data set (skipped by Parquet readers: its name starts with _)
+REPORT = "_report"
 
 
 def report(folder: Path, out: Path | None = None, d: Data | None = None) -> tuple[Data, list[Path]]:
-    """Write the report of one data set into ``out`` (default DIR/report/; the module
+    """Write the report of one data set into ``out`` (default DIR/_report/; the module
     docstring); (its data, the PNGs)."""
     d = load(folder) if d is None else d
-    out = Path(folder) / "report" if out is None else Path(out)
+    out = Path(folder) / REPORT if out is None else Path(out)
     out.mkdir(parents=True, exist_ok=True)
     palette.style()
     pngs = [p for p in (
         figure_convergence(d, out / "convergence.png") if d.varies("depth_error") else None,
         figure_basins(d, out / "basins.png"),
         figure_retreat(d, out / "retreat.png"),
+        figure_rates(d, out / "rates.png"),
     ) if p is not None]  # fmt: skip
     (out / "summary.md").write_text(summary_md(d, pngs))
     return d, pngs
@@ -89,7 +102,7 @@ def destinations(dirs: list[Path], datas: list[Data], out: Path | None) -> list[
         return [check_out_dir(out / n) for n in names]
     dests = []
     for folder in dirs:
-        dest = Path(folder) / "report"
+        dest = Path(folder) / REPORT
         try:
             dests.append(check_out_dir(dest))
         except ConfigurationError as exc:
@@ -125,6 +138,8 @@ def main(argv=None) -> int:
             _, pngs = report(folder, dest, d)
             print(f"{d.name}: {d.n} runs → " + ", ".join(str(x) for x in pngs)
                   + f", {dest / 'summary.md'}")  # fmt: skip
+            if rate_skip(d) is not None:
+                print(f"{d.name}: rates.png not drawn: {rate_skip(d)}")
         if compare is not None:
             print(f"comparison → {figure_compare(datas, compare / 'compare.png')}")
         if args.readme:
@@ -153,6 +168,6 @@ def write_readme(datas: list[Data]) -> None:
         if d.varies("depth_error"):
             body += ["", md_convergence(d)]
         if near_goal(d).any():
-            body += ["", md_confusion(d)]
+            body += ["", md_confusion(d), "", rate_line(d)]
         write_block(f"studies-{d.name}", SCRIPT, "\n".join(body), readme=DOCS)
     print(f"README.md (block studies) and {DOCS.name} written", file=sys.stderr)

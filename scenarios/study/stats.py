@@ -1,5 +1,6 @@
 """A study's data set as numbers: the columns, rates with Wilson intervals, the tables behind
-the report (P(converged) per cell, the local prediction against the outcome)."""
+the report (P(converged) per cell, the local prediction against the outcome, the surprising
+runs, the observed rate against the predicted one)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,8 @@ class Data:
     cols: dict
     #: (parts found, chunks of the study): a study stopped before the end is reported as such
     parts: tuple[int, int] = (0, 0)
+    #: the data set's folder (what the replay commands name)
+    folder: str = "DIR"
 
     @property
     def label(self) -> str:
@@ -55,7 +58,7 @@ class Data:
 
 
 def load(folder: Path) -> Data:
-    """The data set of a study folder (its parts and study.json, each verified:
+    """The data set of a study folder (its parts and _study.json, each verified:
     :func:`scenarios.study.dataset.read_dataset`) as :class:`Data`."""
     folder = Path(folder)
     m = read_manifest(folder)
@@ -64,7 +67,7 @@ def load(folder: Path) -> Data:
     for c in ("pred_routh_hurwitz", "pred_stable"):
         cols[c] = np.array([None if v is None else bool(v) for v in table.column(c).to_pylist()])
     parts = (len(np.unique(cols["chunk"])), int(m["chunks"]))
-    return Data(m["name"], m["description"], cols, parts)
+    return Data(m["name"], m["description"], cols, parts, str(folder))
 
 
 def rate(d: Data, mask: np.ndarray, outcome: str = "converged"):
@@ -107,3 +110,67 @@ def confusion(d: Data, choice: str | None = None) -> dict:
         key = ("stable" if pred else "unstable", o)
         out[key] = out.get(key, 0) + 1
     return out
+
+
+#: what an outcome says of local stability (None: nothing): NOT_LEFT_YET is within tolerance at
+#: the horizon with a growing mode, an unstable mode that has not left yet
+OBSERVED_STABLE = {"converged": True, "diverged": False, "local_minimum": False,
+                   "features_lost": False, "not_left_yet": False}  # fmt: skip
+
+
+def disagreements(d: Data) -> np.ndarray:
+    """The near-goal runs (indices) whose outcome says the opposite of the local prediction
+    (:data:`OBSERVED_STABLE`), the most confident prediction (largest |max Re eig Q|) first."""
+    pred = d.cols["pred_stable"]
+    seen = np.array([OBSERVED_STABLE.get(o) for o in d.cols["outcome"]], dtype=object)
+    m = near_goal(d) & np.array([p is not None and s is not None and p != s
+                                 for p, s in zip(pred, seen)], dtype=bool)  # fmt: skip
+    idx = np.flatnonzero(m)
+    conf = np.abs(d.cols["pred_max_real"][idx].astype(float))
+    return idx[np.argsort(-conf, kind="stable")]
+
+
+def largest_retreats(d: Data, k: int = 10) -> np.ndarray:
+    """The ``k`` runs (indices) of the largest retreat along the optical axis, largest first."""
+    r = d.cols["max_retreat_mm"].astype(float)
+    idx = np.flatnonzero(np.isfinite(r))
+    return idx[np.argsort(-r[idx], kind="stable")][:k]
+
+
+#: the columns of the rate comparison (verdict v2)
+RATE_COLUMNS = ("obs_rate", "pred_rate_sampled", "decide_steps", "cap")
+#: the relative band of the rate comparison
+RATE_BAND = 0.05
+
+
+def rate_skip(d: Data) -> str | None:
+    """Why the rate comparison cannot be made of this data set (None: it can)."""
+    missing = [c for c in RATE_COLUMNS if c not in d.cols]
+    if missing:
+        return (f"no {', '.join(missing)} column{'s' if len(missing) > 1 else ''}: a data set "
+                "written before the observed and predicted rates were recorded")  # fmt: skip
+    m = near_goal(d)
+    if not m.any():
+        return "no near-goal run (the rate comparison is made at the base's own start)"
+    if not np.isfinite(d.cols["pred_rate_sampled"][m].astype(float)).any():
+        return "no near-goal run has a predicted rate (pred_rate_sampled is null)"
+    return None
+
+
+def rate_agreement(d: Data) -> dict:
+    """Observed against predicted (sampled) rate for the near-goal runs: the masks ``near``,
+    ``resolvable`` (its mode decides within the budget: 0 < decide_steps ≤ cap), ``within``
+    (|obs − pred| ≤ :data:`RATE_BAND` |pred|) and ``off`` (resolvable, not within: indices, the
+    largest relative difference first; no observed rate counts as infinite)."""
+    near = near_goal(d)
+    obs = d.cols["obs_rate"].astype(float)
+    pred = d.cols["pred_rate_sampled"].astype(float)
+    n_dec = d.cols["decide_steps"].astype(float)
+    resolvable = near & (n_dec > 0) & (n_dec <= d.cols["cap"].astype(float))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.abs(obs - pred) / np.abs(pred)
+    rel = np.where(np.isfinite(rel), rel, np.inf)
+    within = near & (rel <= RATE_BAND)
+    off = np.flatnonzero(resolvable & ~within)
+    return {"near": near, "resolvable": resolvable, "within": within, "relative": rel,
+            "off": off[np.argsort(-rel[off], kind="stable")]}  # fmt: skip

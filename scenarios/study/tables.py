@@ -1,5 +1,7 @@
 """The Markdown of a study's report: outcome counts, P(converged) per cell with its Wilson
-interval, the local prediction against the outcome, and the README's headline tables."""
+interval, the local prediction against the outcome, the most surprising runs and the observed
+rate against the predicted one (each run with the command that replays it), and the README's
+headline tables."""
 
 from __future__ import annotations
 
@@ -7,7 +9,24 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.study.stats import Data, confusion, convergence_table, near_goal, rate, wilson
+from scenarios.study.replay import replay_command
+from scenarios.study.stats import (
+    RATE_BAND,
+    Data,
+    confusion,
+    convergence_table,
+    disagreements,
+    largest_retreats,
+    near_goal,
+    rate,
+    rate_agreement,
+    rate_skip,
+    wilson,
+)
+
+#: the outcome columns of the confusion table (the others are counted as "other")
+CONFUSION_OUTCOMES = ("converged", "not_left_yet", "iteration_cap", "local_minimum", "diverged",
+                      "features_lost")  # fmt: skip
 
 
 def _pct(k: int, n: int) -> str:
@@ -41,11 +60,11 @@ def md_convergence(d: Data) -> str:
 
 def md_confusion(d: Data) -> str:
     """Local prediction vs outcome for the near-goal runs, both error directions."""
+    names = " | ".join(o.replace("_", " ") for o in CONFUSION_OUTCOMES)
     lines = [
-        "| L̂ | predicted | runs | converged | iteration cap | local minimum | diverged | "
-        "features lost | other | predicted stable, did not converge | predicted unstable, "
-        "converged |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---|",
+        f"| L̂ | predicted | runs | {names} | other | predicted stable, did not converge | "
+        "predicted unstable, converged |",
+        "|---|---|---:|" + "---:|" * (len(CONFUSION_OUTCOMES) + 1) + "---|---|",
     ]
     for choice in d.levels("interaction"):
         c = confusion(d, choice)
@@ -53,8 +72,7 @@ def md_confusion(d: Data) -> str:
             n = sum(v for (p, _), v in c.items() if p == pred)
             if not n:
                 continue
-            kinds = ("converged", "iteration_cap", "local_minimum", "diverged", "features_lost")
-            get = [c.get((pred, o), 0) for o in kinds]
+            get = [c.get((pred, o), 0) for o in CONFUSION_OUTCOMES]
             other = n - sum(get)
             wrong_s = n - get[0] if pred == "stable" else None
             wrong_u = get[0] if pred == "unstable" else None
@@ -73,6 +91,8 @@ def summary_md(d: Data, pngs: list[Path]) -> str:
         parts += ["", "## P(converged) vs depth error (near-goal start)", "", md_convergence(d)]
     if near_goal(d).any():
         parts += ["", "## Local prediction at s* vs outcome (near-goal runs)", "", md_confusion(d)]
+    parts += ["", "## Observed against predicted rate (near-goal runs)", "", md_rates(d)]
+    parts += ["", "## The most surprising runs", "", md_surprises(d)]
     parts += ["", "## Figures", ""] + [f"- `{p.name}`" for p in pngs]
     return "\n".join(parts) + "\n"
 
@@ -125,3 +145,86 @@ def headline_basins(datas: list[Data]) -> str:
                 lines.append(f"| {d.label} | {choice} | {rho:g} | {n} | {_pct(k, n)} | "
                              + " / ".join(med) + " |")  # fmt: skip
     return "\n".join(lines) if len(lines) > 2 else ""
+
+
+def _run_cells(d: Data, i: int) -> str:
+    c = d.cols
+    return (f"| {int(c['run'][i])} | {c['interaction'][i]} | {float(c['depth_error'][i]):g} | "
+            f"{c['outcome'][i]} ({_num(c['outcome_iteration'][i])}) |")  # fmt: skip
+
+
+def _num(v, fmt: str = "d") -> str:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return "—"
+    if not np.isfinite(v):
+        return "—"
+    return f"{int(v)}" if fmt == "d" else format(v, fmt)
+
+
+def md_surprises(d: Data, k: int = 10) -> str:
+    """The near-goal runs whose outcome contradicts the local prediction (the most confident
+    prediction first) and the largest retreats, each with the command that replays it."""
+    out = []
+    wrong = disagreements(d)
+    head = "| run | L̂ | depth error | outcome (iteration) |"
+    if len(wrong):
+        out += [
+            f"Near-goal runs whose outcome contradicts the local prediction at s*: "
+            f"{len(wrong)} (the {min(k, len(wrong))} most confident predictions):",
+            "",
+            head + " predicted (max Re eig Q) | replay |",
+            "|---:|---|---:|---|---:|---|",
+        ]
+        for i in wrong[:k]:
+            pred = "stable" if d.cols["pred_stable"][i] else "unstable"
+            out.append(_run_cells(d, i) + f" {pred} ({_num(d.cols['pred_max_real'][i], '.4g')})"
+                       f" | `{replay_command(d.folder, int(d.cols['run'][i]))}` |")  # fmt: skip
+    else:
+        out.append("No near-goal run contradicts the local prediction at s*.")
+    far = largest_retreats(d, k)
+    if len(far):
+        out += ["", f"The {len(far)} largest retreats along the optical axis:", "",
+                head + " start roll (°) | retreat (mm) | replay |",
+                "|---:|---|---:|---|---:|---:|---|"]  # fmt: skip
+        for i in far:
+            out.append(_run_cells(d, i) + f" {_num(d.cols['roll_deg'][i], '.4g')} | "
+                       f"{_num(d.cols['max_retreat_mm'][i], '.1f')} | "
+                       f"`{replay_command(d.folder, int(d.cols['run'][i]))}` |")  # fmt: skip
+    return "\n".join(out)
+
+
+def rate_line(d: Data) -> str:
+    """One line: the share of the resolvable near-goal runs whose observed rate is within the
+    band of the predicted one (or why there is no rate comparison)."""
+    why = rate_skip(d)
+    if why is not None:
+        return f"Rate comparison skipped: {why}."
+    a = rate_agreement(d)
+    n, k = int(a["resolvable"].sum()), int((a["resolvable"] & a["within"]).sum())
+    none = int((a["resolvable"] & ~np.isfinite(d.cols["obs_rate"].astype(float))).sum())
+    return (f"Observed rate within ±{100 * RATE_BAND:g} % of the predicted (sampled) rate: "
+            f"{k} of {n} near-goal runs whose mode is resolvable (0 < decide_steps ≤ cap)"
+            + (f", {_pct(k, n)}" if n else "")
+            + (f"; {none} of them without a measurable rate" if none else "")
+            + f" ({int(a['near'].sum())} near-goal runs in all).")  # fmt: skip
+
+
+def md_rates(d: Data, k: int = 10) -> str:
+    """:func:`rate_line` and the resolvable runs outside the band, with their replay commands."""
+    line = rate_line(d)
+    if rate_skip(d) is not None:
+        return line
+    off = rate_agreement(d)["off"]
+    if not len(off):
+        return line
+    out = [line, "", f"Resolvable runs outside the band: {len(off)} (the {min(k, len(off))} "
+           "farthest):", "", "| run | L̂ | depth error | outcome (iteration) | predicted rate "
+           "(1/s) | observed rate (1/s) | replay |",
+           "|---:|---|---:|---|---:|---:|---|"]  # fmt: skip
+    for i in off[:k]:
+        out.append(_run_cells(d, i) + f" {_num(d.cols['pred_rate_sampled'][i], '.4g')} | "
+                   f"{_num(d.cols['obs_rate'][i], '.4g')} | "
+                   f"`{replay_command(d.folder, int(d.cols['run'][i]))}` |")  # fmt: skip
+    return "\n".join(out)
