@@ -71,8 +71,7 @@ class OutcomeCriteria:
     max_translation (m): pose error beyond which the run diverged;
     min_depth (m): a point nearer than this is lost; max_iterations: the budget (the cap);
     decide_factor F: a run is decided once its dominant mode has changed by F (the horizon,
-    :func:`decide_steps`), and an error below feature_tol_px / F can no longer reveal a
-    growing mode within it; noise_floor_px: the measured floor of ‖p − p*‖ at the goal (0 for
+    :func:`decide_steps`); noise_floor_px: the measured floor of ‖p − p*‖ at the goal (0 for
     exact features), under which the error says nothing about the modes.
     """
 
@@ -242,8 +241,8 @@ def update(
         outcome = Outcome.DIVERGED
     elif stall_run >= c.dwell:
         outcome = Outcome.LOCAL_MINIMUM
-    elif not hold_to_end and conv_run >= c.dwell and fe < c.feature_tol_px / c.decide_factor:
-        outcome = Outcome.CONVERGED  # too small for the horizon to reveal a growing mode
+    elif not hold_to_end and conv_run >= c.dwell and fe < RESOLUTION_PX:
+        outcome = Outcome.CONVERGED  # at the floor: nothing left to measure or to reveal
     elif k >= horizon - 1:
         outcome = Outcome.CONVERGED if conv_run >= c.dwell else Outcome.ITERATION_CAP
     return MonitorState(
@@ -367,13 +366,19 @@ def decide_steps(rate_sampled, period: float, factor: float):
     return np.where(ok, np.minimum(np.where(ok, n, 0.0), 2.0**62), -1).astype(np.int64)
 
 
+#: ‖p − p*‖ (px) below which exact features say nothing more: 100 × the round-off of an exact
+#: projection at the goal (~10⁻¹¹ px). A run within tolerance that gets there has converged:
+#: a growing mode hidden below it would still be under 10⁻⁵ px after growing by F = 10⁴.
+RESOLUTION_PX = 1e-9
+
+
 def rate_bounds(criteria: OutcomeCriteria) -> tuple[float, float]:
     """The band (lo, hi] of ‖p − p*‖ (px) in which the observed rate is measured: above
-    max(feature_tol_px / F, 3 × noise_floor_px) (below: round-off or detection noise, and
-    nothing the horizon could reveal) and up to min(10 × feature_tol_px,
-    divergence_floor_px) (beyond: not the linearisation at s*)."""
+    max(:data:`RESOLUTION_PX`, 3 × noise_floor_px) (below: round-off or detection noise) and
+    up to min(10 × feature_tol_px, divergence_floor_px) (beyond: not the linearisation at
+    s*)."""
     c = criteria
-    lo = max(c.feature_tol_px / c.decide_factor, 3.0 * c.noise_floor_px)
+    lo = max(RESOLUTION_PX, 3.0 * c.noise_floor_px)
     return lo, min(10.0 * c.feature_tol_px, c.divergence_floor_px)
 
 
@@ -391,9 +396,9 @@ def observed_rate(feature_error_px, period: float, end, lo: float, hi: float):
     band where the error is measurable and the loop linear) and ‖p − p*‖_k ≤ G · min_{j≤k}
     ‖p − p*‖_j (G = :data:`RATE_GROWTH`: a growing mode is followed for a decade above the
     smallest error, beyond which the quadratic terms bend a slow rate), call k_lo the first and
-    k_hi the last; the window is those of them with k ≥ k_lo + ⌊(k_hi − k_lo)/2⌋ — the later half of the
-    span, where the faster modes have died out and the dominant mode dominates. Fewer than 3
-    points in the band or in the window: NaN.
+    k_hi the last; the window is those of them with k ≥ k_lo + ⌊(k_hi − k_lo)/2⌋ — the later
+    half of the span, where the faster modes have died out and the dominant mode dominates.
+    Fewer than 3 points in the band or in the window: NaN.
     """
     fe = np.atleast_2d(np.asarray(feature_error_px, dtype=float))
     B, T = fe.shape
@@ -631,7 +636,7 @@ def classify_series(
             | ((fe > c.divergence_factor * fe_min) & (fe > c.divergence_floor_px))
             | (te > c.max_translation)
         )
-        early = (fe < c.feature_tol_px / c.decide_factor) & (not hold_to_end)
+        early = (fe < RESOLUTION_PX) & (not hold_to_end)
     conv_rl = _carried_run_length(conv, carry.converged_run)
     stall_rl = _carried_run_length(stall, carry.stalled_run)
     cols = carry.start + np.arange(T)

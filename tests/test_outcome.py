@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-
 from dataclasses import replace
 
 import numpy as np
@@ -11,6 +10,7 @@ import pytest
 
 from controllers.errors import InvalidInputError
 from controllers.outcome import (
+    RESOLUTION_PX,
     MonitorSample,
     MonitorState,
     Outcome,
@@ -54,9 +54,9 @@ def fold_rule(fe, rule, te=None):
 
 
 def test_converges_early_below_what_the_horizon_could_reveal():
-    fe = np.geomspace(10, 1e-7, 80)
+    fe = np.geomspace(10, 1e-11, 80)
     st = fold(fe, te=fe * 1e-6, re=fe * 1e-6)
-    first = int(np.argmax(fe < CRIT.feature_tol_px / CRIT.decide_factor))
+    first = int(np.argmax(fe < RESOLUTION_PX))
     assert st.outcome is Outcome.CONVERGED and st.outcome_iteration == first
     assert st.reached_iteration == int(np.argmax(fe < 0.5))
 
@@ -73,9 +73,7 @@ def test_converges_at_the_horizon_that_the_prediction_sets():
     st = fold_rule(fe, rule)
     reached = int(np.argmax(fe < 0.5))
     assert st.outcome is Outcome.CONVERGED, explain(st, rule.criteria)
-    assert st.outcome_iteration == reached + n + CRIT.dwell - 1 or fe[st.outcome_iteration] < (
-        0.5 / CRIT.decide_factor
-    )
+    assert st.outcome_iteration == reached + n + CRIT.dwell - 1
     assert st.observed_rate == pytest.approx(np.log(1 - gain * dt * 0.1) / dt, rel=1e-9)
     # the same run with a cap before it reached the goal: undecided, not converged
     short = OutcomeRule(replace(CRIT, max_iterations=reached - 5)).with_prediction(mu, gain, dt)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from controllers.batch import servo_batch
-from controllers.outcome import Outcome
+from controllers.outcome import Outcome, dominant_rates
 from controllers.paper import load_paper_layout
 from controllers.stability import predict
 from scenarios.core.runner import RunOptions, run
@@ -44,12 +44,14 @@ def test_stable_case_converges_and_agrees(layout):
     v = predict(layout.s_star, layout.stable.z, layout.stable.z_hat)
     res = run(pc.free_paper("stable"), RunOptions())
     assert v.stable and res.prediction.stable and res.result.prediction_agrees
-    # the README's: first within tolerance at 24, decided at 63, when ‖p − p*‖ fell below
-    # tol / F = 5e-5 px (nothing the horizon could still reveal), decaying
-    st = res.result.state
-    assert res.outcome is Outcome.CONVERGED and res.outcome_iteration == 63
-    assert st.reached_iteration == 24 and st.observed_rate < 0
-    assert res.trace.feature_error_px[-1] == pytest.approx(4.89e-5, rel=1e-3)
+    # the README's: first within tolerance at 24, decided at its horizon (24 + N + dwell, N of
+    # the predicted dominant mode), decaying at the predicted sampled rate
+    st, rule = res.result.state, res.result.setup.rule
+    assert res.outcome is Outcome.CONVERGED and res.outcome_iteration == 134
+    assert st.reached_iteration == 24 and st.horizon == 24 + rule.decide_steps + 10
+    r_s = dominant_rates(res.prediction.eigenvalues, 5.0, 0.04)[1]
+    assert st.observed_rate == pytest.approx(r_s, rel=0.01)
+    assert res.trace.feature_error_px[-1] == pytest.approx(5.95e-8, rel=1e-2)
     assert np.linalg.norm(res.trace.translation_error[-1]) < 1e-4
 
 

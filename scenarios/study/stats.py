@@ -12,9 +12,6 @@ import numpy as np
 
 from scenarios.study.dataset import read_dataset, read_manifest
 
-#: the start factors at their neutral value: a near-goal run starts at the base's own pose
-NEUTRAL_START = {"roll_deg": 0.0, "rotation_deg": 0.0, "translation_mm": 0.0, "distance_ratio": 1.0}
-
 
 def wilson(k, n, z: float = 1.959964) -> tuple[np.ndarray, np.ndarray]:
     """Wilson score interval (95 % for the default z) of a proportion k/n; (lo, hi), NaN if
@@ -92,12 +89,21 @@ def convergence_table(d: Data) -> list[dict]:
     return rows
 
 
+#: the largest start offsets from the base's own pose that still count as near the goal
+NEAR_GOAL_MM, NEAR_GOAL_DEG = 1.0, 1.0
+
+
 def near_goal(d: Data) -> np.ndarray:
-    """The runs (bool mask) that start at the base's own pose (:data:`NEUTRAL_START`)."""
-    m = np.ones(d.n, bool)
-    for key, v in NEUTRAL_START.items():
-        m &= d.cols[key] == v
-    return m
+    """The runs (bool mask) that start near the base's own pose: no roll, the base's distance,
+    and at most :data:`NEAR_GOAL_MM` / :data:`NEAR_GOAL_DEG` of translation / rotation in a
+    random direction (the base's own start is one of them)."""
+    c = d.cols
+    return (
+        (c["roll_deg"] == 0.0)
+        & (c["distance_ratio"] == 1.0)
+        & (np.abs(c["translation_mm"].astype(float)) <= NEAR_GOAL_MM)
+        & (np.abs(c["rotation_deg"].astype(float)) <= NEAR_GOAL_DEG)
+    )
 
 
 def confusion(d: Data, choice: str | None = None) -> dict:
@@ -157,9 +163,16 @@ def rate_skip(d: Data) -> str | None:
     return None
 
 
+#: A resolvable run's dominant mode is *excited* when, linearised from its start, it carries at
+#: least this share of ‖p − p*‖ where the rate's window begins
+#: (:func:`controllers.stability.dominant_share`): otherwise the window sees the next mode too.
+DOMINANT_SHARE = 0.9
+
+
 def rate_agreement(d: Data) -> dict:
     """Observed against predicted (sampled) rate for the near-goal runs: the masks ``near``,
-    ``resolvable`` (its mode decides within the budget: 0 < decide_steps ≤ cap), ``within``
+    ``resolvable`` (its mode decides within the budget: 0 < decide_steps ≤ cap), ``excited``
+    (resolvable, and the start excites the dominant mode: :data:`DOMINANT_SHARE`), ``within``
     (|obs − pred| ≤ :data:`RATE_BAND` |pred|) and ``off`` (resolvable, not within: indices, the
     largest relative difference first; no observed rate counts as infinite)."""
     near = near_goal(d)
@@ -167,10 +180,18 @@ def rate_agreement(d: Data) -> dict:
     pred = d.cols["pred_rate_sampled"].astype(float)
     n_dec = d.cols["decide_steps"].astype(float)
     resolvable = near & (n_dec > 0) & (n_dec <= d.cols["cap"].astype(float))
+    share = (
+        d.cols["dominant_share"].astype(float)
+        if "dominant_share" in d.cols
+        else np.full(d.n, np.nan)
+    )
+    with np.errstate(invalid="ignore"):
+        excited = resolvable & (share >= DOMINANT_SHARE)
     with np.errstate(invalid="ignore", divide="ignore"):
         rel = np.abs(obs - pred) / np.abs(pred)
     rel = np.where(np.isfinite(rel), rel, np.inf)
     within = near & (rel <= RATE_BAND)
     off = np.flatnonzero(resolvable & ~within)
-    return {"near": near, "resolvable": resolvable, "within": within, "relative": rel,
+    return {"near": near, "resolvable": resolvable, "excited": excited, "within": within,
+            "relative": rel,
             "off": off[np.argsort(-rel[off], kind="stable")]}  # fmt: skip

@@ -11,6 +11,7 @@ import numpy as np
 
 from scenarios.study.replay import replay_command
 from scenarios.study.stats import (
+    DOMINANT_SHARE,
     RATE_BAND,
     Data,
     confusion,
@@ -204,11 +205,15 @@ def rate_line(d: Data) -> str:
     a = rate_agreement(d)
     n, k = int(a["resolvable"].sum()), int((a["resolvable"] & a["within"]).sum())
     none = int((a["resolvable"] & ~np.isfinite(d.cols["obs_rate"].astype(float))).sum())
+    ne, ke = int(a["excited"].sum()), int((a["excited"] & a["within"]).sum())
     return (f"Observed rate within ±{100 * RATE_BAND:g} % of the predicted (sampled) rate: "
             f"{k} of {n} near-goal runs whose mode is resolvable (0 < decide_steps ≤ cap)"
             + (f", {_pct(k, n)}" if n else "")
             + (f"; {none} of them without a measurable rate" if none else "")
-            + f" ({int(a['near'].sum())} near-goal runs in all).")  # fmt: skip
+            + f" ({int(a['near'].sum())} near-goal runs in all); {ke} of the {ne} of them whose "
+            f"start excites the dominant mode (its linearised share of ‖p − p*‖ ≥ "
+            f"{DOMINANT_SHARE:g} where the window begins)" + (f", {_pct(ke, ne)}" if ne else "")
+            + ".")  # fmt: skip
 
 
 def md_rates(d: Data, k: int = 10) -> str:
