@@ -99,7 +99,9 @@ class BatchResult:
         return out
 
 
-def _batched(points, z_hat_star, T0, depth_ratio, seeds):
+def batched_inputs(points, z_hat_star, T0, depth_ratio, seeds):
+    """The batch's inputs validated and broadcast to one B: (X, ẑ*, T0, γ or None, seeds or
+    None) (ShapeMismatchError if the batch sizes do not broadcast)."""
     X = as_real(points, "points")
     zh = as_real(z_hat_star, "z_hat_star")
     T = as_real(T0, "T0")
@@ -234,7 +236,7 @@ def servo_batch(
         raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {criteria!r}")
     if noise_px > 0 and seeds is None:
         raise InvalidInputError("pixel noise needs per-run seeds")
-    X, zh, T, ratio, seeds = _batched(points, z_hat_star, T0, depth_ratio, seeds)
+    X, zh, T, ratio, seeds = batched_inputs(points, z_hat_star, T0, depth_ratio, seeds)
     B, n = X.shape[:2]
     K = intrinsics.K
     Kh = (intrinsics if intrinsics_hat is None else intrinsics_hat).K

@@ -22,7 +22,8 @@ Decision rules, checked in this order at every iteration k (first match wins):
    ``rotation_tol``) (a NaN pose error — pose unknown — is not checked) for ``dwell``
    consecutive iterations.
 4. LOCAL_MINIMUM: the twist norm ‖v‖ < ``twist_dead`` while ‖s − s*‖ ≥ ``feature_tol_px`` for
-   ``dwell`` consecutive iterations.
+   ``dwell`` consecutive iterations, over which ‖s − s*‖ shrank by less than
+   :data:`STALL_PROGRESS` (a slow mode still decaying towards s* is not a stall).
 5. ITERATION_CAP: iteration k reaches ``max_iterations`` − 1 with none of the above.
 
 JOINT_LIMIT and SINGULAR (reported by the rig), LAW_UNDEFINED (the law could not be evaluated),
@@ -162,11 +163,13 @@ class MonitorState:
     horizon: int | None = None
     observed_rate: float = math.nan
     rate_window: tuple[int, int] = (-1, -1)
+    recent_feature_error_px: tuple[float, ...] = ()  # the last ``dwell`` values, oldest first
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["rate_window"] = list(self.rate_window)
         d["observed_rate"] = None if math.isnan(self.observed_rate) else self.observed_rate
+        del d["recent_feature_error_px"]
         d["outcome"] = None if self.outcome is None else self.outcome.value
         return d
 
@@ -225,6 +228,7 @@ def update(
     stall = tw < criteria.twist_dead and fe >= criteria.feature_tol_px
     conv_run = state.converged_run + 1 if conv else 0
     stall_run = state.stalled_run + 1 if stall else 0
+    recent = (*state.recent_feature_error_px, fe)[-criteria.dwell :]
     reached = (
         state.reached_iteration if state.reached_iteration is not None else (k if conv else None)
     )
@@ -239,7 +243,7 @@ def update(
         or te > criteria.max_translation
     ):
         outcome = Outcome.DIVERGED
-    elif stall_run >= c.dwell:
+    elif stall_run >= c.dwell and fe >= (1.0 - STALL_PROGRESS) * recent[0]:
         outcome = Outcome.LOCAL_MINIMUM
     elif not hold_to_end and conv_run >= c.dwell and fe < RESOLUTION_PX:
         outcome = Outcome.CONVERGED  # at the floor: nothing left to measure or to reveal
@@ -260,6 +264,7 @@ def update(
         stalled_run=stall_run,
         reached_iteration=reached,
         horizon=horizon,
+        recent_feature_error_px=recent,
     )
 
 
@@ -365,6 +370,11 @@ def decide_steps(rate_sampled, period: float, factor: float):
     ok = np.isfinite(n) & (r > 0)
     return np.where(ok, np.minimum(np.where(ok, n, 0.0), 2.0**62), -1).astype(np.int64)
 
+
+#: A stall (LOCAL_MINIMUM) needs ‖p − p*‖ to have shrunk by less than this fraction over the
+#: ``dwell`` iterations of dead twist: a mode that slow (0.1 % over 0.4 s is 2.5·10⁻³ s⁻¹ on the
+#: free camera) could not be resolved within any budget of the studies anyway.
+STALL_PROGRESS = 1e-3
 
 #: ‖p − p*‖ (px) below which exact features say nothing more: 100 × the round-off of an exact
 #: projection at the goal (~10⁻¹¹ px). A run within tolerance that gets there has converged:
@@ -525,6 +535,7 @@ class SeriesCarry:
     stalled_run: np.ndarray
     reached: np.ndarray
     start: int = 0
+    tail: np.ndarray | None = None  # (B, dwell − 1): the last values of ‖s − s*‖ (None: none)
 
     @classmethod
     def initial(cls, B: int) -> SeriesCarry:
@@ -538,6 +549,7 @@ class SeriesCarry:
             self.stalled_run[rows],
             self.reached[rows],
             self.start,
+            None if self.tail is None else self.tail[rows],
         )
 
 
@@ -639,11 +651,15 @@ def classify_series(
         early = (fe < RESOLUTION_PX) & (not hold_to_end)
     conv_rl = _carried_run_length(conv, carry.converged_run)
     stall_rl = _carried_run_length(stall, carry.stalled_run)
+    d1 = c.dwell - 1
+    tail = np.full((B, d1), np.nan) if carry.tail is None else carry.tail
+    fe_ext = np.concatenate([tail, fe], axis=-1)  # column j: iteration start − (dwell − 1) + j
+    with np.errstate(invalid="ignore"):
+        stuck = fe >= (1.0 - STALL_PROGRESS) * fe_ext[:, :T]  # vs ‖s − s*‖ dwell − 1 steps ago
     cols = carry.start + np.arange(T)
+    first_conv = np.where(conv.any(axis=-1), conv.argmax(axis=-1), T)
     reached = np.where(
-        carry.reached >= 0,
-        carry.reached,
-        np.where(conv.any(axis=-1), conv.argmax(axis=-1) + carry.start, -1),
+        carry.reached >= 0, carry.reached, np.where(first_conv < T, first_conv + carry.start, -1)
     )
     open_ = hold_to_end | (n_dec < 0) | (reached < 0)
     with np.errstate(over="ignore"):
@@ -657,7 +673,7 @@ def classify_series(
         (at_horizon & ~(conv_rl >= c.dwell), Outcome.ITERATION_CAP),
         (at_horizon & (conv_rl >= c.dwell), Outcome.CONVERGED),
         (early & (conv_rl >= c.dwell), Outcome.CONVERGED),
-        (stall_rl >= c.dwell, Outcome.LOCAL_MINIMUM),
+        ((stall_rl >= c.dwell) & stuck, Outcome.LOCAL_MINIMUM),
         (div, Outcome.DIVERGED),
         (lost, Outcome.FEATURES_LOST),
     ):
@@ -667,7 +683,17 @@ def classify_series(
     first = np.where(any_dec, decided.argmax(axis=-1), -1)
     rows = np.arange(B)
     col = np.maximum(first, 0)
-    nxt = SeriesCarry(fe_min[:, -1], conv_rl[:, -1], stall_rl[:, -1], reached, carry.start + T)
+    # a run decided before it first reached the goal did not reach it
+    reached = np.where(any_dec & (carry.reached < 0) & (first_conv > first), -1, reached)
+    horizon = np.where(open_ | (reached < 0), c.max_iterations, capped)
+    nxt = SeriesCarry(
+        fe_min[:, -1],
+        conv_rl[:, -1],
+        stall_rl[:, -1],
+        reached,
+        carry.start + T,
+        fe_ext[:, fe_ext.shape[1] - d1 :],
+    )
     return SeriesOutcome(
         code=np.where(any_dec, code[rows, col], -1),
         iteration=np.where(any_dec, first + carry.start, -1),

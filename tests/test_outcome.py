@@ -294,3 +294,19 @@ def test_the_observed_rate_of_a_batch_is_the_rate_of_each_run():
     # nothing in the band: not measurable
     r, a, _ = observed_rate(np.full(T, 1e-9), 0.04, T, 1e-6, 5.0)
     assert np.isnan(r[0]) and a[0] == -1
+
+
+def test_a_slow_decay_with_a_dead_twist_is_not_a_local_minimum():
+    """The twist is below twist_dead, but ‖p − p*‖ still shrinks 1 % a step (more than
+    STALL_PROGRESS over the dwell): a slow mode decaying towards s*, not a stall; flat, it is."""
+    from controllers.outcome import STALL_PROGRESS
+
+    T = 60
+    tw = np.full(T, 1e-9)
+    decaying = 5.0 * 0.99 ** np.arange(T)
+    assert (1 - 0.99 ** (CRIT.dwell - 1)) > STALL_PROGRESS
+    st = fold(decaying, tw=tw)
+    assert st.outcome is not Outcome.LOCAL_MINIMUM
+    flat = np.full(T, 5.0)
+    st = fold(flat, tw=tw)
+    assert st.outcome is Outcome.LOCAL_MINIMUM and st.outcome_iteration == CRIT.dwell - 1

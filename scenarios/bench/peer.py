@@ -9,9 +9,13 @@ Ours runs with the pose update T·exp(v) (our default, exact for a constant twis
 peer's own first-order update trnorm(T·Δ(v)) (``integrator = "first_order"``): the second shows
 that the two loops compute the same thing, the first how much the integrator alone moves the
 path. Ours is the one runner (scenarios.core.runner.run) on :func:`our_scenario`, the same
-problem as a :class:`scenarios.core.scenario.Scenario` on the free-flying camera. Speed: median
-time per iteration over repeats (ours: the servo loop's own time per step), in-process for
-both, and the ratio.
+problem as a :class:`scenarios.core.scenario.Scenario` on the free-flying camera, and the
+compiled single run (:func:`controllers.kernels.servo_single_kernel`, the free camera's loop
+with the ideal sensor and no observer) on the same problem. Speed: median time per iteration
+over repeats (the generic loop: its own time per step; the kernel: the whole call, set-up
+included, over the peer's step count), in-process for all, and the ratio; goal (issue 17): the
+kernel ≥ 10× the peer per iteration, on the peer's path (≤ 1e-9 m with the peer's update).
+Also the kernels' start: first call in a new process, compiling (empty numba cache) or loading.
 
     uv run scenarios/bench.py peer [--steps N] [--repeats R] [--readme]
 """
@@ -19,7 +23,9 @@ both, and the ratio.
 from __future__ import annotations
 
 import math
+import os
 import sys
+import time
 
 import numpy as np
 
@@ -27,6 +33,7 @@ from controllers.depth import ExactDepth
 from controllers.ibvs import ConstantGain, TwistLimit
 from controllers.lie import offset_pose
 from controllers.outcome import OutcomeCriteria
+from scenarios.bench.batch import start_line, start_times
 from scenarios.core import runner
 from scenarios.core.cli import OneLineParser, positive_int
 from scenarios.core.readme_blocks import write_block
@@ -107,10 +114,43 @@ def peer(steps: int, repeats: int) -> dict:
     return run_mvtb(req)
 
 
+def kernel_repeats(repeats: int) -> int:
+    """The kernel's repeats: at least 21 (a call takes a millisecond)."""
+    return max(repeats, 21)
+
+
+def kernel(steps: int, integrator: str) -> tuple[np.ndarray, float]:
+    """The compiled single run on the same problem: the camera positions (steps + 1, 3) and
+    the time per iteration (s: the whole call over ``steps``, as the peer counts)."""
+    from controllers.kernels import servo_single_kernel
+    from scenarios.paper import common as pc
+
+    scn = our_scenario(steps, integrator)
+    X, z_hat_star, T0 = pc.batch_problem(scn)
+    kw = pc.batch_settings(scn)
+    ones = np.ones(len(z_hat_star))  # CURRENT L̂ with the true current depths
+    t = time.perf_counter()
+    one = servo_single_kernel(X, z_hat_star, T0, **kw, depth_ratio=ones, integrator=integrator)
+    return one.positions, (time.perf_counter() - t) / steps
+
+
 def run(steps: int, repeats: int) -> dict:
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # read when a kernel imports numba
     ans = peer(steps, repeats)
     p_path = np.array(ans["T_world_cam"])[:, :3, 3]
     rows = {}
+    for integ in ("first_order", "exp"):
+        kernel(steps, integ)  # compiled (or loaded from the cache) before timing
+        times = []
+        for _ in range(kernel_repeats(repeats)):
+            path, dt = kernel(steps, integ)
+            times.append(dt)
+        n = min(len(path), len(p_path))
+        rows[f"kernel_{integ}"] = {
+            "max_position_difference_mm": 1e3 * float(np.abs(path[:n] - p_path[:n]).max()),
+            "final_position_error_mm": 1e3 * float(np.linalg.norm(path[n - 1])),
+            "us_per_iteration": 1e6 * float(np.median(times)),
+        }
     for integ in ("first_order", "exp"):
         times = []
         for _ in range(repeats):
@@ -128,6 +168,7 @@ def run(steps: int, repeats: int) -> dict:
         "ours": rows,
         "steps": steps,
         "repeats": repeats,
+        "start": start_times(),
     }
 
 
@@ -136,21 +177,36 @@ def block(r: dict) -> str:
     lines = [
         f"Free camera vs machinevision-toolbox-python {v} `IBVS` on one scenario (6 points at "
         f"0.6 m, start 30° about the optical axis and 5 cm back, CURRENT L̂ with true depths, "
-        f"gain 0.1 per iteration, {r['steps']} iterations; median of {r['repeats']} runs each, "
+        f"gain 0.1 per iteration, {r['steps']} iterations; median of {r['repeats']} runs each "
+        f"({kernel_repeats(r['repeats'])} for the compiled run), "
         "in one run of `uv run scenarios/bench.py peer`):",
         "",
         "| ours, pose update | max camera-position difference to the peer along the path (mm) "
         "| final position error (mm) | µs / iteration | speed vs the peer |",
         "|---|---|---|---|---|",
     ]
-    names = {"first_order": "trnorm(T·Δ(v)) (the peer's)", "exp": "T·exp(v) (ours)"}
+    names = {
+        "kernel_first_order": "compiled single run, trnorm(T·Δ(v)) (the peer's)",
+        "kernel_exp": "compiled single run, T·exp(v) (ours)",
+        "first_order": "generic loop, trnorm(T·Δ(v)) (the peer's)",
+        "exp": "generic loop, T·exp(v) (ours)",
+    }
     for key, row in r["ours"].items():
         lines.append(
             f"| {names[key]} | {row['max_position_difference_mm']:.3g} | "
-            f"{row['final_position_error_mm']:.2g} | {row['us_per_iteration']:.0f} | "
-            f"{r['peer_us'] / row['us_per_iteration']:.2f}× |"
+            f"{row['final_position_error_mm']:.2g} | {row['us_per_iteration']:.3g} | "
+            f"{r['peer_us'] / row['us_per_iteration']:.3g}× |"
         )
     lines.append(f"| the peer | — | — | {r['peer_us']:.0f} | 1× |")
+    k = r["ours"]["kernel_first_order"]
+    speed = r["peer_us"] / k["us_per_iteration"]
+    on_path = k["max_position_difference_mm"] <= 1e-6
+    lines += [
+        "",
+        f"Goal (compiled single run ≥ 10× the peer per iteration, on its path to ≤ 1e-9 m): "
+        f"{'met' if speed >= 10 and on_path else '**not met**'} ({speed:.0f}×, "
+        f"{1e-3 * k['max_position_difference_mm']:.1e} m). " + start_line(r["start"]),
+    ]
     return "\n".join(lines)
 
 

@@ -153,9 +153,13 @@ def main(argv=None) -> int:
 
 def write_readme(datas: list[Data]) -> None:
     text = (
-        "Near-goal starts (the paper's ~1 mm / ~1°), P(converged) with Wilson 95 % intervals; "
-        "the last two columns count the paper's local test (max Re eig Q at s*) against the "
-        "outcome, both ways:\n\n" + headline(datas)
+        "Near-goal starts (the base's start, moved by at most 1 mm / 1°: the paper's own start "
+        "for (a) and (c)), P(converged) with Wilson 95 % intervals. Every run ends when it is "
+        "decided (controllers/outcome.py: within tolerance at the horizon of its predicted "
+        "dominant mode, with no growing mode; `not_left_yet` when one grows), capped by the "
+        "study's steps. The next two columns count the paper's local test (max Re eig Q at s*) "
+        "against the outcome, both ways; the last compares the observed rate of each run with "
+        "its predicted dominant rate:\n\n" + headline(datas)
     )
     basins = headline_basins(datas)
     if basins:

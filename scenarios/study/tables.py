@@ -103,7 +103,8 @@ def headline(datas: list[Data]) -> str:
     P(converged) ≥ 50 % for each L̂, and the local test's two error rates near the goal."""
     lines = ["| study | runs | L̂ | P(converged) at the smallest / largest error | largest "
              "error level with P ≥ 50 % | predicted stable, not converged | predicted unstable, "
-             "converged |", "|---|---:|---|---|---:|---|---|"]  # fmt: skip
+             "converged | observed rate within ±5 % of the predicted: resolvable / excited runs |",
+             "|---|---:|---|---|---:|---|---|---|"]  # fmt: skip
     for d in datas:
         if d.varies("roll_deg"):  # a basin study: its own table (headline_basins)
             continue
@@ -119,9 +120,23 @@ def headline(datas: list[Data]) -> str:
                     else _pct(*rate(d, d.cols["interaction"] == choice)[:2]))  # fmt: skip
             lines.append(
                 f"| {d.label} | {int((d.cols['interaction'] == choice).sum())} | {choice} | {ends} "
-                f"| {max(ok) if ok else '—'} | {ws}/{ns} | {wu}/{nu} |"
+                f"| {max(ok) if ok else '—'} | {ws}/{ns} | {wu}/{nu} | {_rate_cell(d, choice)} |"
             )
     return "\n".join(lines)
+
+
+def _rate_cell(d: Data, choice: str) -> str:
+    """k/n of the near-goal runs of one L̂ whose observed rate is within the band, among the
+    resolvable ones and among those whose start excites the dominant mode (— without rates)."""
+    if rate_skip(d) is not None:
+        return "—"
+    a, m = rate_agreement(d), d.cols["interaction"] == choice
+    cells = []
+    for key in ("resolvable", "excited"):
+        n = int((a[key] & m).sum())
+        k = int((a[key] & m & a["within"]).sum())
+        cells.append(f"{k}/{n}" + (f" ({100 * k / n:.1f} %)" if n else ""))
+    return " / ".join(cells)
 
 
 def headline_basins(datas: list[Data]) -> str:
