@@ -1144,3 +1144,17 @@ def servo_single_kernel(
         positions=out[3][0, :k].copy(),
         batch=res,
     )
+
+
+def warm_up() -> None:
+    """Load (or compile) every kernel in this process: one tiny run of each law and of the
+    single run. A worker calls it once before its first timed chunk; results are discarded."""
+    X = np.array([[-0.1, -0.1, 1.0], [0.1, -0.1, 1.0], [0.1, 0.1, 1.1], [-0.1, 0.1, 0.9]])
+    K = Intrinsics(800.0, 800.0, 320.0, 240.0)
+    T0 = np.eye(4)
+    T0[:3, 3] = (0.001, 0.0, 0.0)
+    crit = OutcomeCriteria(max_iterations=3)
+    for choice in InteractionChoice:
+        servo_batch_kernel(X, X[:, 2], T0, K, 640, 480, lam=1.0, dt=0.04, criteria=crit,
+                           choice=choice, depth_ratio=np.ones(4))  # fmt: skip
+    servo_single_kernel(X, X[:, 2], T0, K, 640, 480, lam=1.0, dt=0.04, criteria=crit)

@@ -8,9 +8,11 @@ cell (default 200: 11 400 runs); the throughput is Σ iterations / wall time (ru
 Panda, ideal features: study (c) (c_panda_ideal.toml) with ``--panda-replicates`` (default 1:
 30 runs of 600 steps); runs/min. The clusters are started before the clock starts (their
 start-up time is printed apart) and the study is sent to them by address; each timing includes
-the Parquet parts' writing. Goals on these 2-core machines: ≥ 1.5 × 10⁶ run-iterations/s on
-2 workers, Dask's overhead ≤ 10 % at an equal number of workers (1 worker vs in-process),
-the Panda ≥ 300 runs/min. ``--readme`` writes the table into docs/studies.md.
+the Parquet parts' writing; the compiled kernels (controllers/kernels.py) are loaded in every
+process before the clock starts. Goals on these 2-core machines: ≥ 4 × 10⁶ run-iterations/s
+on 2 workers and ≥ 1.8× the in-process rate, Dask's overhead ≤ 10 % at an equal number of
+workers (1 worker vs in-process), the Panda (600-step cap) ≥ 300 runs/min. ``--readme``
+writes the table into docs/studies.md.
 """
 
 from __future__ import annotations
@@ -36,10 +38,12 @@ STUDIES = STUDIES_DIR
 DOCS = DOCS_DIR / "studies.md"
 
 
-def spec(name: str, replicates: int, chunk_size: int) -> StudySpec:
+def spec(name: str, replicates: int, chunk_size: int, steps: int | None = None) -> StudySpec:
     path = STUDIES / name
     data = tomllib.loads(path.read_text())
     data.update(replicates=replicates, chunk_size=chunk_size, name=f"bench_{data['name']}")
+    if steps is not None:
+        data["steps"] = steps
     return study_from_dict(data, str(path), path.parent)
 
 
@@ -55,13 +59,18 @@ def timed(s: StudySpec, mode: str, address: str | None) -> tuple[float, int, int
 
 
 def measure(s: StudySpec) -> dict:
-    from distributed import LocalCluster
+    from distributed import Client, LocalCluster
 
+    from controllers.kernels import warm_up
+
+    warm_up()  # the compiled kernels are loaded before the clock starts, here and on each worker
     out = {"in-process": timed(s, "in-process", None)}
     for n in (1, 2):
         t0 = time.perf_counter()
         with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                           dashboard_address="127.0.0.1:0") as cluster:  # fmt: skip
+            with Client(cluster.scheduler_address) as client:
+                client.run(warm_up)
             start = time.perf_counter() - t0
             out[f"LocalCluster {n}"] = (*timed(s, f"dask{n}", cluster.scheduler_address), start)
     return out
@@ -92,7 +101,7 @@ def main(argv=None) -> int:
     p.add_argument("--readme", action="store_true")
     args = p.parse_args(argv)
     free = measure(spec("a_depth_error.toml", args.replicates, 1000))
-    panda = measure(spec("c_panda_ideal.toml", args.panda_replicates, 5))
+    panda = measure(spec("c_panda_ideal.toml", args.panda_replicates, 5, steps=600))
     head = [
         "| study | where | runs | run-iterations | wall (s) | throughput | ÷ in-process | "
         "cluster start-up (s, not in wall) |",
@@ -103,7 +112,7 @@ def main(argv=None) -> int:
     goals = [
         "",
         f"- free camera on 2 workers: {f2[2] / f2[0] / 1e6:.2f} × 10⁶ run-iterations/s "
-        "(goal ≥ 1.5)",
+        f"(goal ≥ 4), {free['in-process'][0] / f2[0]:.2f}× the in-process rate (goal ≥ 1.8)",
         f"- Dask's overhead on 1 worker: {overhead(free):+.1f} % (free camera), "
         f"{overhead(panda):+.1f} % (Panda) of the in-process time (goal ≤ 10 %)",
         f"- Panda, ideal features, 600 steps, 2 workers: {60 * p2[1] / p2[0]:.0f} runs/min "

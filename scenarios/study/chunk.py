@@ -2,8 +2,9 @@
 
 A chunk is a contiguous range of run indices of a :class:`scenarios.study.spec.StudySpec`
 (``chunk_size`` runs). Free-camera runs go through the batched loop
-(:func:`controllers.batch.servo_batch`, grouped by the scalars it takes: L̂ choice, λ, σ, K̂
-and the number of points) and the batched local prediction at s*
+(:func:`controllers.kernels.servo_batch_kernel`, the compiled batch, equal to the numpy
+:func:`controllers.batch.servo_batch` in tests; grouped by the scalars it takes: L̂ choice, λ,
+σ, K̂ and the number of points) and the batched local prediction at s*
 (:func:`controllers.stability.predict_batch_at`); Panda runs through
 :func:`scenarios.core.runner.run`, one at a time. What a run is: :mod:`scenarios.study.problem`.
 """
@@ -17,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 import pyarrow as pa
 
-from controllers.batch import servo_batch
+from controllers.kernels import servo_batch_kernel
 from controllers.camera import pixels_to_normalized, project_to_pixels
 from controllers.depth import PerturbedDepth
 from controllers.errors import IBVSError
@@ -107,7 +108,7 @@ def free_rows(spec: StudySpec, rows: list[dict], probs: list[Problem]) -> list[d
     gamma = np.stack([probs[i].gamma for i in ok])
     T0 = np.stack([probs[i].T0 for i in ok])
     t0 = time.perf_counter()
-    res = servo_batch(
+    res = servo_batch_kernel(
         X, gamma * X[..., 2], T0, K, scn.camera.width, scn.camera.height,
         lam=float(r0["gain"]), dt=scn.control_period,
         criteria=scn.rule(spec.steps, rendered=False).criteria,

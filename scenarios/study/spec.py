@@ -21,7 +21,7 @@ factor is a fixed value, grid levels, or a seeded random draw per run::
 
 Factors (name: meaning, unit; default):
 
-* ``world``: ``"free_camera"`` (batched, :func:`controllers.batch.servo_batch`),
+* ``world``: ``"free_camera"`` (batched, :func:`controllers.kernels.servo_batch_kernel`),
   ``"panda_ideal"``, ``"panda_rendered"`` (one :func:`scenarios.core.runner.run` each); the base's;
 * ``depth_model``: how ẑ = γ ⊙ Z is wrong, with γ drawn per run (see
   :mod:`scenarios.study.execute`): ``"uniform"`` γ_i = 1 + ε_i, ε_i ~ U(−ρ, ρ), ρ =
