@@ -18,11 +18,11 @@ from dataclasses import replace
 import numpy as np
 import pyarrow as pa
 
-from controllers.kernels import servo_batch_kernel
 from controllers.camera import pixels_to_normalized, project_to_pixels
 from controllers.depth import PerturbedDepth
 from controllers.errors import IBVSError
 from controllers.ibvs import ConstantGain, InteractionChoice
+from controllers.kernels import servo_batch_kernel
 from controllers.lie import invert, so3_log
 from controllers.outcome import Outcome, dominant_rates
 from controllers.stability import dominant_share, equilibrium_from_pixels, predict_batch_at

@@ -206,17 +206,24 @@ def figure_rates(d: Data, path: Path) -> Path | None:
     if other.any():
         ax.scatter(x[other], y[other], s=12, facecolors="none", edgecolors="#999999",
                    label="mode not resolvable within the budget")  # fmt: skip
+    weak = shown & a["resolvable"] & ~a["excited"]
+    if weak.any():
+        ax.scatter(x[weak], y[weak], s=12, marker="x", color="#bbbbbb", lw=0.8,
+                   label="resolvable, dominant mode hardly excited by the start")  # fmt: skip
     for choice in d.levels("interaction"):
-        m = shown & a["resolvable"] & (d.cols["interaction"] == choice)
+        m = shown & a["excited"] & (d.cols["interaction"] == choice)
         if m.any():
             ax.scatter(x[m], y[m], s=14, color=CHOICE_COLOURS.get(choice, "k"), alpha=0.8,
-                       label=f"{choice.upper()} L̂")  # fmt: skip
-    n = int(a["resolvable"].sum())
-    k = int((a["resolvable"] & a["within"]).sum())
-    share = f"{k} of {n} ({100 * k / n:.1f} %)" if n else "no run"
+                       label=f"{choice.upper()} L̂ (dominant mode excited)")  # fmt: skip
+
+    def share(key: str) -> str:
+        n, k = int(a[key].sum()), int((a[key] & a["within"]).sum())
+        return f"{k} of {n} ({100 * k / n:.1f} %)" if n else "none"
+
     title = f"{d.label}: observed vs predicted rate, near-goal runs"
-    ax.set_title(f"{title}\nwithin ±{100 * RATE_BAND:g} %: {share} of the resolvable runs",
-                 fontsize=10)  # fmt: skip
+    ax.set_title(f"{title}\nwithin ±{100 * RATE_BAND:g} %: {share('resolvable')} of the "
+                 f"resolvable runs,\n{share('excited')} of those whose start excites the "
+                 "dominant mode", fontsize=10)  # fmt: skip
     ax.set_xlabel("predicted rate r_s = max ln|1 + λΔt μ_i| / Δt (1/s)")
     ax.set_ylabel("observed rate of ‖p − p*‖ (1/s)")
     ax.set_xlim(lo - pad, hi + pad)
