@@ -93,8 +93,10 @@ def _monitor(
         code = ci[_C_LM]
     elif not hold and conv_run >= dwell and fe < cf[_EARLY]:
         code = ci[_C_CONV]
-    elif k >= horizon - 1:
-        code = ci[_C_CONV] if conv_run >= dwell else ci[_C_CAP]
+    elif k >= horizon - 1 and conv_run >= dwell:
+        code = ci[_C_CONV]
+    elif k >= cap - 1:
+        code = ci[_C_CAP]
     return code, conv_run, stall_run, reached, horizon
 
 

@@ -18,13 +18,18 @@ Decision rules, checked in this order at every iteration k (first match wins):
    (near or behind the camera).
 2. DIVERGED: a non-finite sample, or ‖s − s*‖ > ``divergence_factor`` × (the minimum seen so far)
    and > ``divergence_floor_px``, or the translation error > ``max_translation``.
-3. CONVERGED: ‖s − s*‖ < ``feature_tol_px`` and the pose error below (``translation_tol``,
-   ``rotation_tol``) (a NaN pose error — pose unknown — is not checked) for ``dwell``
-   consecutive iterations.
-4. LOCAL_MINIMUM: the twist norm ‖v‖ < ``twist_dead`` while ‖s − s*‖ ≥ ``feature_tol_px`` for
+3. LOCAL_MINIMUM: the twist norm ‖v‖ < ``twist_dead`` while ‖s − s*‖ ≥ ``feature_tol_px`` for
    ``dwell`` consecutive iterations, over which ‖s − s*‖ shrank by less than
    :data:`STALL_PROGRESS` (a slow mode still decaying towards s* is not a stall).
-5. ITERATION_CAP: iteration k reaches ``max_iterations`` − 1 with none of the above.
+4. CONVERGED, early: within tolerance — ‖s − s*‖ < ``feature_tol_px`` and the pose error below
+   (``translation_tol``, ``rotation_tol``) (a NaN pose error — pose unknown — is not checked)
+   — for ``dwell`` consecutive iterations, and ‖s − s*‖ < :data:`RESOLUTION_PX` (the floor of
+   exact features: nothing left to measure); not with ``hold_to_end``.
+5. CONVERGED at the horizon (provisional): within tolerance for ``dwell`` iterations at or
+   after the horizon (:func:`horizon_end`: N = :func:`decide_steps` iterations after the goal
+   was first reached, N from the predicted dominant mode), then settled by the observed rate
+   of the whole run (:func:`observed_rate`, :func:`settle`): a growing error is NOT_LEFT_YET.
+6. ITERATION_CAP: iteration k reaches ``max_iterations`` − 1 with none of the above.
 
 JOINT_LIMIT and SINGULAR (reported by the rig), LAW_UNDEFINED (the law could not be evaluated),
 INTERRUPTED and ERROR are set by the servo loop (:class:`OutcomeRule`, :func:`finish`).
@@ -247,8 +252,10 @@ def update(
         outcome = Outcome.LOCAL_MINIMUM
     elif not hold_to_end and conv_run >= c.dwell and fe < RESOLUTION_PX:
         outcome = Outcome.CONVERGED  # at the floor: nothing left to measure or to reveal
-    elif k >= horizon - 1:
-        outcome = Outcome.CONVERGED if conv_run >= c.dwell else Outcome.ITERATION_CAP
+    elif k >= horizon - 1 and conv_run >= c.dwell:
+        outcome = Outcome.CONVERGED  # provisional: settle() checks the observed rate
+    elif k >= c.max_iterations - 1:
+        outcome = Outcome.ITERATION_CAP
     return MonitorState(
         outcome=outcome,
         outcome_iteration=None if outcome is None else k,
@@ -673,11 +680,12 @@ def classify_series(
         capped = np.minimum(c.max_iterations, reached + np.maximum(n_dec, 0) + c.dwell)
     horizon = np.where(open_, c.max_iterations, capped)
     at_horizon = cols[None, :] >= (horizon - 1)[:, None]
+    at_cap = np.broadcast_to(cols[None, :] >= c.max_iterations - 1, (B, T))
     members = list(Outcome)
     code = np.full((B, T), -1)
     # assign in reverse priority so that the highest-priority rule wins
     for mask, out in (
-        (at_horizon & ~(conv_rl >= c.dwell), Outcome.ITERATION_CAP),
+        (at_cap, Outcome.ITERATION_CAP),
         (at_horizon & (conv_rl >= c.dwell), Outcome.CONVERGED),
         (early & (conv_rl >= c.dwell), Outcome.CONVERGED),
         ((stall_rl >= c.dwell) & stuck, Outcome.LOCAL_MINIMUM),

@@ -310,3 +310,14 @@ def test_a_slow_decay_with_a_dead_twist_is_not_a_local_minimum():
     flat = np.full(T, 5.0)
     st = fold(flat, tw=tw)
     assert st.outcome is Outcome.LOCAL_MINIMUM and st.outcome_iteration == CRIT.dwell - 1
+
+
+def test_a_run_that_left_the_goal_by_its_horizon_runs_on_to_its_fate():
+    """Reached the goal, then a growing mode took it out of tolerance before the horizon:
+    the horizon decides nothing; the run goes on until it diverges (not iteration_cap)."""
+    rule = OutcomeRule(replace(CRIT, max_iterations=400), decide_steps=6)
+    k = np.arange(400)
+    fe = 2.0 * 0.5**k + 1e-3 * 2.0**k  # reached at k = 3, out again at k = 9, horizon 14
+    st = fold_rule(fe, rule)
+    assert st.reached_iteration is not None and st.reached_iteration < 20
+    assert st.outcome is Outcome.DIVERGED and st.outcome_iteration > st.horizon
