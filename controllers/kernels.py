@@ -79,7 +79,7 @@ def _monitor(
     if hold or n_decide < 0 or reached < 0:
         horizon = cap
     else:
-        horizon = min(cap, reached + n_decide + dwell)
+        horizon = reached + n_decide + dwell  # may lie beyond the cap: then undecided
     code = -1
     if not vis or not md >= cf[_MIND]:
         code = ci[_C_LOST]

@@ -27,7 +27,8 @@ Decision rules, checked in this order at every iteration k (first match wins):
    exact features: nothing left to measure); not with ``hold_to_end``.
 5. CONVERGED at the horizon (provisional): within tolerance for ``dwell`` iterations at or
    after the horizon (:func:`horizon_end`: N = :func:`decide_steps` iterations after the goal
-   was first reached, N from the predicted dominant mode), then settled by the observed rate
+   was first reached, N from the predicted dominant mode; a horizon beyond the cap is never
+   reached: that run stays undecided), then settled by the observed rate
    of the whole run (:func:`observed_rate`, :func:`settle`): a growing error is NOT_LEFT_YET.
 6. ITERATION_CAP: iteration k reaches ``max_iterations`` − 1 with none of the above.
 
@@ -194,11 +195,13 @@ def horizon_end(
     max_iterations: int, reached: int | None, decide_steps: int, dwell: int, hold_to_end: bool
 ) -> int:
     """The iteration (exclusive) at which a run is judged: ``decide_steps`` N after it first
-    reached the goal (plus ``dwell``), capped by ``max_iterations``; the cap itself when the
-    run has not reached the goal, when N < 0 (no predicted rate) or with ``hold_to_end``."""
+    reached the goal (plus ``dwell``); the cap ``max_iterations`` when the run has not reached
+    the goal, when N < 0 (no predicted rate) or with ``hold_to_end``. It may lie beyond the
+    cap: such a run cannot be decided within its budget (it ends ``iteration_cap``, and the
+    horizon says how far it was from being decided)."""
     if hold_to_end or decide_steps < 0 or reached is None:
         return int(max_iterations)
-    return int(min(max_iterations, reached + decide_steps + dwell))
+    return int(reached + decide_steps + dwell)
 
 
 def update(
@@ -677,7 +680,7 @@ def classify_series(
     )
     open_ = hold_to_end | (n_dec < 0) | (reached < 0)
     with np.errstate(over="ignore"):
-        capped = np.minimum(c.max_iterations, reached + np.maximum(n_dec, 0) + c.dwell)
+        capped = reached + np.maximum(n_dec, 0) + c.dwell  # may lie beyond the cap
     horizon = np.where(open_, c.max_iterations, capped)
     at_horizon = cols[None, :] >= (horizon - 1)[:, None]
     at_cap = np.broadcast_to(cols[None, :] >= c.max_iterations - 1, (B, T))

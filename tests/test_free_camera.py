@@ -100,7 +100,8 @@ def test_batch_with_the_scenario_settings_matches_the_runner(factors, noise_px):
     noise from the seed the runner is given)."""
     rng = np.random.default_rng(3)
     zh = 0.88 * (1 + rng.uniform(-0.08, 0.08, (8, 6)))
-    base = scenario(ExplicitDepth(tuple(zh[0])), intrinsics_factors=factors)
+    # a cap long enough for the slowest predicted mode of these ±8 % errors to be decided
+    base = scenario(ExplicitDepth(tuple(zh[0])), intrinsics_factors=factors, steps=4000)
     Xd, z0, T0d = pc.batch_problem(base)
     np.testing.assert_allclose(Xd, X, atol=1e-12)
     np.testing.assert_allclose(z0, zh[0])

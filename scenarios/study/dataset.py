@@ -48,7 +48,7 @@ COLUMNS = (
     ("outcome_iteration", pa.int64(), "the iteration of the decision"),
     ("iterations", pa.int64(), "iterations run"),
     ("reached_iteration", pa.int64(), "first iteration within tolerance (−1: never)"),
-    ("horizon", pa.int64(), "iterations the rule allows (exclusive end)"),
+    ("horizon", pa.int64(), "where the run is judged (exclusive; beyond cap: undecidable in it)"),
     ("decide_steps", pa.int64(), "N = ceil(ln F / (|r_s| Δt)) (−1: none)"),
     ("cap", pa.int64(), "the study's step budget"),
     ("obs_rate", pa.float64(), "observed rate of ‖p − p*‖ (1/s; null: not measurable)"),
