@@ -104,7 +104,6 @@ def _observed_rate(fe, end, lo, hi, growth, dt, band):
     """:func:`controllers.outcome.observed_rate` of one run's series fe[:end]:
     (rate (1/s) or NaN, window start, window end (−1, −1 when NaN)); band: (≥ end,) scratch."""
     k_lo, k_hi, count, low = -1, -1, 0, math.inf
-    k_min, f_min = -1, math.inf
     for k in range(end):
         f = fe[k]
         band[k] = False
@@ -117,12 +116,8 @@ def _observed_rate(fe, end, lo, hi, growth, dt, band):
                     k_lo = k
                 k_hi = k
                 count += 1
-                if f < f_min:
-                    k_min, f_min = k, f
     if count < 3:
         return math.nan, -1, -1
-    if k_min < k_hi and fe[k_hi] > math.sqrt(growth) * f_min:
-        k_lo = k_min  # a growing mode: its span starts at the smallest error
     mid = k_lo + (k_hi - k_lo) // 2
     m, sx, sy, first, last = 0, 0.0, 0.0, -1, -1
     for k in range(mid, k_hi + 1):

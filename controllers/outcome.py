@@ -415,11 +415,11 @@ def observed_rate(feature_error_px, period: float, end, lo: float, hi: float):
     The window: of the iterations k < end with lo < ‖p − p*‖_k ≤ hi (:func:`rate_bounds`, the
     band where the error is measurable and the loop linear) and ‖p − p*‖_k ≤ G · min_{j≤k}
     ‖p − p*‖_j (G = :data:`RATE_GROWTH`: a growing mode is followed for a decade above the
-    smallest error, beyond which the quadratic terms bend a slow rate), call k_hi the last, and
-    k_lo the first — or, when the error at k_hi is more than √G times the band's smallest
-    (a growing mode), the iteration of that smallest error; the window is the band's
-    iterations with k ≥ k_lo + ⌊(k_hi − k_lo)/2⌋ — the later half of the decay or of the growth,
-    where the faster modes have died out and the dominant mode dominates.
+    smallest error, beyond which the quadratic terms bend a slow rate), call k_lo the first and
+    k_hi the last; the window is those of them with k ≥ k_lo + ⌊(k_hi − k_lo)/2⌋ — the later
+    half of the span, where the faster modes have died out and the dominant mode dominates.
+    (Starting a growing run's span at its smallest error instead was tried: it gained little on
+    unstable runs and turned the dips of a decaying complex pair into false growth.)
     Fewer than 3 points in the band or in the window: NaN.
     """
     fe = np.atleast_2d(np.asarray(feature_error_px, dtype=float))
@@ -433,11 +433,6 @@ def observed_rate(feature_error_px, period: float, end, lo: float, hi: float):
     any_ = band.any(axis=1)
     k_lo = np.where(any_, band.argmax(axis=1), 0)
     k_hi = np.where(any_, T - 1 - band[:, ::-1].argmax(axis=1), 0)
-    rows = np.arange(B)
-    k_min = np.argmin(np.where(band, fe, np.inf), axis=1)  # the smallest error in the band
-    with np.errstate(invalid="ignore"):
-        grew = (k_min < k_hi) & (fe[rows, k_hi] > math.sqrt(RATE_GROWTH) * fe[rows, k_min])
-    k_lo = np.where(grew, k_min, k_lo)  # a growing mode: its span starts at the smallest error
     w = band & (k[None, :] >= (k_lo + (k_hi - k_lo) // 2)[:, None])
     m = w.sum(axis=1)
     ok = (band.sum(axis=1) >= 3) & (m >= 3)

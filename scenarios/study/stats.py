@@ -171,7 +171,8 @@ DOMINANT_SHARE = 0.9
 
 def rate_agreement(d: Data) -> dict:
     """Observed against predicted (sampled) rate for the near-goal runs: the masks ``near``,
-    ``resolvable`` (its mode decides within the budget: 0 < decide_steps ≤ cap), ``excited``
+    ``resolvable`` (its mode decides within the budget: 0 < decide_steps ≤ cap and its horizon
+    within the cap), ``excited``
     (resolvable, and the start excites the dominant mode: :data:`DOMINANT_SHARE`), ``within``
     (|obs − pred| ≤ :data:`RATE_BAND` |pred|) and ``off`` (resolvable, not within: indices, the
     largest relative difference first; no observed rate counts as infinite)."""
@@ -179,7 +180,10 @@ def rate_agreement(d: Data) -> dict:
     obs = d.cols["obs_rate"].astype(float)
     pred = d.cols["pred_rate_sampled"].astype(float)
     n_dec = d.cols["decide_steps"].astype(float)
-    resolvable = near & (n_dec > 0) & (n_dec <= d.cols["cap"].astype(float))
+    cap = d.cols["cap"].astype(float)
+    resolvable = near & (n_dec > 0) & (n_dec <= cap)
+    if "horizon" in d.cols:
+        resolvable &= d.cols["horizon"].astype(float) <= cap
     share = (
         d.cols["dominant_share"].astype(float)
         if "dominant_share" in d.cols

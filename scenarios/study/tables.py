@@ -222,7 +222,8 @@ def rate_line(d: Data) -> str:
     none = int((a["resolvable"] & ~np.isfinite(d.cols["obs_rate"].astype(float))).sum())
     ne, ke = int(a["excited"].sum()), int((a["excited"] & a["within"]).sum())
     return (f"Observed rate within ±{100 * RATE_BAND:g} % of the predicted (sampled) rate: "
-            f"{k} of {n} near-goal runs whose mode is resolvable (0 < decide_steps ≤ cap)"
+            f"{k} of {n} near-goal runs whose mode is resolvable (0 < decide_steps ≤ cap, "
+            "horizon ≤ cap)"
             + (f", {_pct(k, n)}" if n else "")
             + (f"; {none} of them without a measurable rate" if none else "")
             + f" ({int(a['near'].sum())} near-goal runs in all); {ke} of the {ne} of them whose "
