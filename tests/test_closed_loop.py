@@ -32,7 +32,10 @@ def test_paper_stable_case_converges_as_predicted(tmp_path):
     assert res.prediction.stable and res.prediction.sufficient.holds
     assert res.outcome is Outcome.CONVERGED
     fe = res.trace.feature_error_px
-    assert len(fe) == load_case("paper_stable").steps  # convergence held over the whole horizon
+    # decided at its horizon (reached + N + dwell) or once the error reached the 1e-9 px floor
+    st = res.result.state
+    assert len(fe) == res.outcome_iteration + 1 and st.observed_rate < 0
+    assert st.horizon == len(fe) or fe[-1] < 1e-9
     assert fe[-1] < 1e-3 < fe[0]
     assert res.summary["prediction_agrees"] is True
     assert res.summary["final_translation_error_mm"] < 1e-3

@@ -212,18 +212,21 @@ print(json.dumps({"code": code, "peak_kib": peak}))
 
 @pytest.mark.render
 def test_rendered_run_peak_memory_does_not_grow_with_its_steps(tmp_path):
-    """paper_stable (rendered, --no-record; it converges and holds to the end, so it runs every
-    step) for 40 and for 400 steps, in parallel subprocesses: the 10× longer run's peak RSS
+    """paper_stable (rendered, --no-record, with hold_to_end so that it runs every step) for 40
+    and for 400 steps, in parallel subprocesses: the 10× longer run's peak RSS
     is within 20 % of the short one's. Before the fix, 0.9 MB a step: 40 → 414 MB, 400 →
     731 MB (and 150 → 523 MB, 1500 → 1747 MB); after: 391 MB for each of the four. 40/400
     rather than 150/1500 to keep the suite quick (1500 rendered steps take 40–65 s here)."""
+    case = tmp_path / "paper_stable.toml"
+    text = (REPO / "scenarios/cases/paper_stable.toml").read_text()
+    case.write_text(text.replace("[criteria]", "[criteria]\nhold_to_end = true", 1))
     procs = {
         n: subprocess.Popen(
             [
                 sys.executable,
                 "-c",
                 PEAK,
-                "scenarios/cases/paper_stable.toml",
+                str(case),
                 "--no-record",
                 "--steps",
                 str(n),
