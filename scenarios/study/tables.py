@@ -102,7 +102,8 @@ def headline(datas: list[Data]) -> str:
     """The README's findings: per data set with a varying depth error, the largest ρ at which
     P(converged) ≥ 50 % for each L̂, and the local test's two error rates near the goal."""
     lines = ["| study | runs | L̂ | P(converged) at the smallest / largest error | largest "
-             "error level with P ≥ 50 % | predicted stable, not converged | predicted unstable, "
+             "error level with P ≥ 50 % | predicted stable, not converged (undecided: "
+             "horizon beyond the cap) | predicted unstable, "
              "converged | observed rate within ±5 % of the predicted: resolvable / excited runs |",
              "|---|---:|---|---|---:|---|---|---|"]  # fmt: skip
     for d in datas:
@@ -120,9 +121,27 @@ def headline(datas: list[Data]) -> str:
                     else _pct(*rate(d, d.cols["interaction"] == choice)[:2]))  # fmt: skip
             lines.append(
                 f"| {d.label} | {int((d.cols['interaction'] == choice).sum())} | {choice} | {ends} "
-                f"| {max(ok) if ok else '—'} | {ws}/{ns} | {wu}/{nu} | {_rate_cell(d, choice)} |"
+                f"| {max(ok) if ok else '—'} | {ws}/{ns}{_undecided(d, choice)} | {wu}/{nu} | "
+                f"{_rate_cell(d, choice)} |"
             )
     return "\n".join(lines)
+
+
+def _undecided(d: Data, choice: str) -> str:
+    """How many of the predicted-stable near-goal runs of one L̂ that did not converge could
+    not be decided within the cap (iteration_cap with a horizon beyond it)."""
+    if "horizon" not in d.cols:
+        return ""
+    c = d.cols
+    m = near_goal(d) & (c["interaction"] == choice) & (c["pred_stable"] == True)  # noqa: E712
+    m &= (c["outcome"] == "iteration_cap") & (c["horizon"].astype(float) > c["cap"].astype(float))
+    return f" ({int(m.sum())} undecided)"
+
+
+def _has_share(d: Data) -> bool:
+    """Whether the rows carry the dominant mode's share (free-camera rows do, Panda rows not)."""
+    col = d.cols.get("dominant_share")
+    return col is not None and np.isfinite(col.astype(float)).any()
 
 
 def _rate_cell(d: Data, choice: str) -> str:
@@ -132,7 +151,7 @@ def _rate_cell(d: Data, choice: str) -> str:
         return "—"
     a, m = rate_agreement(d), d.cols["interaction"] == choice
     cells = []
-    for key in ("resolvable", "excited"):
+    for key in ("resolvable", "excited") if _has_share(d) else ("resolvable",):
         n = int((a[key] & m).sum())
         k = int((a[key] & m & a["within"]).sum())
         cells.append(f"{k}/{n}" + (f" ({100 * k / n:.1f} %)" if n else ""))
@@ -226,9 +245,10 @@ def rate_line(d: Data) -> str:
             "horizon ≤ cap)"
             + (f", {_pct(k, n)}" if n else "")
             + (f"; {none} of them without a measurable rate" if none else "")
-            + f" ({int(a['near'].sum())} near-goal runs in all); {ke} of the {ne} of them whose "
-            f"start excites the dominant mode (its linearised share of ‖p − p*‖ ≥ "
-            f"{DOMINANT_SHARE:g} where the window begins)" + (f", {_pct(ke, ne)}" if ne else "")
+            + f" ({int(a['near'].sum())} near-goal runs in all)"
+            + (f"; {ke} of the {ne} of them whose start excites the dominant mode (its "
+               f"linearised share of ‖p − p*‖ ≥ {DOMINANT_SHARE:g} where the window begins)"
+               + (f", {_pct(ke, ne)}" if ne else "") if _has_share(d) else "")
             + ".")  # fmt: skip
 
 
