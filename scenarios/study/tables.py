@@ -102,8 +102,8 @@ def headline(datas: list[Data]) -> str:
     """The README's findings: per data set with a varying depth error, the largest ρ at which
     P(converged) ≥ 50 % for each L̂, and the local test's two error rates near the goal."""
     lines = ["| study | runs | L̂ | P(converged) at the smallest / largest error | largest "
-             "error level with P ≥ 50 % | predicted stable, not converged (undecided: "
-             "horizon beyond the cap) | predicted unstable, "
+             "error level with P ≥ 50 % | predicted stable, not converged (undecided: never "
+             "within tolerance, or its horizon beyond the cap) | predicted unstable, "
              "converged | observed rate within ±5 % of the predicted: resolvable / excited runs |",
              "|---|---:|---|---|---:|---|---|---|"]  # fmt: skip
     for d in datas:
@@ -129,12 +129,14 @@ def headline(datas: list[Data]) -> str:
 
 def _undecided(d: Data, choice: str) -> str:
     """How many of the predicted-stable near-goal runs of one L̂ that did not converge could
-    not be decided within the cap (iteration_cap with a horizon beyond it)."""
+    not be decided within the cap: iteration_cap with a horizon beyond it, or never within
+    tolerance at all (a mode too slow to reach it)."""
     if "horizon" not in d.cols:
         return ""
     c = d.cols
     m = near_goal(d) & (c["interaction"] == choice) & (c["pred_stable"] == True)  # noqa: E712
-    m &= (c["outcome"] == "iteration_cap") & (c["horizon"].astype(float) > c["cap"].astype(float))
+    beyond = c["horizon"].astype(float) > c["cap"].astype(float)
+    m &= (c["outcome"] == "iteration_cap") & (beyond | (c["reached_iteration"] < 0))
     return f" ({int(m.sum())} undecided)"
 
 
