@@ -233,6 +233,15 @@ def _terminate(signum, frame):
         raise KeyboardInterrupt(name)
 
 
+def keep_ignoring() -> None:
+    """An interrupted process ignores SIGINT/SIGTERM/SIGHUP until it ends (SIG_IGN, set at the
+    end of its work: the interpreter's exit resets a Python handler to the default, which a late
+    signal would then kill with; no signal is left caught-but-undispatched by then)."""
+    if _received:
+        for sig in TERMINATING:
+            signal.signal(sig, signal.SIG_IGN)
+
+
 def handle_termination() -> dict:
     """SIGINT, SIGTERM and SIGHUP (Ctrl-C, ``timeout``, ``docker stop``, a closed terminal)
     end the run as Ctrl-C does, once (:func:`_terminate`); the handlers that were in place."""
@@ -287,9 +296,10 @@ def run_scenarios(
         print(interrupted_line(parser.prog, written, opts.out, failed), file=sys.stderr)
         return 130
     finally:
-        if not _received:  # an interrupted process keeps ignoring them until it ends
+        if not _received:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+        keep_ignoring()
 
 
 def _run_plans(parser, plans, opts: RunOptions, args, written: list[Path], done=None) -> int:

@@ -31,7 +31,7 @@ import tomllib
 from pathlib import Path
 
 from controllers.errors import ConfigurationError, IBVSError
-from scenarios.core.cli import OneLineParser, handle_termination, out_dir
+from scenarios.core.cli import OneLineParser, handle_termination, keep_ignoring, out_dir
 from scenarios.study.dataset import read_dataset
 from scenarios.study.execute import execute
 from scenarios.study.spec_file import load_study
@@ -201,6 +201,14 @@ def main(argv=None) -> int:
               "beyond this machine use tls:// with --security (docs/studies.md)",
               file=sys.stderr)  # fmt: skip
     handle_termination()
+    try:
+        return _execute(p, args, spec)
+    finally:
+        keep_ignoring()
+
+
+def _execute(p, args, spec) -> int:
+    """Run the study and say how it ended (the exit status)."""
     try:
         res = execute(
             spec,
