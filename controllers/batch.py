@@ -194,6 +194,31 @@ def _task(b: _Batch, sh: np.ndarray, Z: np.ndarray, choice: InteractionChoice) -
     return e
 
 
+def checked_settings(
+    choice, lam, dt, noise_px, check_every, width, height, intrinsics, intrinsics_hat, criteria,
+    seeds,
+):  # fmt: skip
+    """The batch's scalar settings validated (InvalidInputError naming the bad one): (L̂
+    choice, λ, Δt, σ, check_every, width, height); the intrinsics and criteria checked."""
+    choice = InteractionChoice.parse(choice)
+    lam, dt = as_real_number(lam, "gain λ"), as_real_number(dt, "period Δt")
+    if not (np.isfinite(lam) and lam > 0 and np.isfinite(dt) and dt > 0):
+        raise InvalidInputError(f"λ and Δt must be finite and > 0, got {lam}, {dt}")
+    noise_px = as_real_number(noise_px, "pixel noise σ")
+    if not (np.isfinite(noise_px) and noise_px >= 0):
+        raise InvalidInputError(f"pixel noise σ must be finite and ≥ 0, got {noise_px}")
+    check_every = as_integer(check_every, "check_every", 1)
+    width, height = as_integer(width, "image width", 1), as_integer(height, "image height", 1)
+    for name, k in (("intrinsics", intrinsics), ("intrinsics_hat", intrinsics_hat)):
+        if not isinstance(k, Intrinsics) and not (name == "intrinsics_hat" and k is None):
+            raise InvalidInputError(f"{name} must be a controllers.camera.Intrinsics, got {k!r}")
+    if not isinstance(criteria, OutcomeCriteria):
+        raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {criteria!r}")
+    if noise_px > 0 and seeds is None:
+        raise InvalidInputError("pixel noise needs per-run seeds")
+    return choice, lam, dt, noise_px, check_every, width, height
+
+
 def servo_batch(
     points: np.ndarray,
     z_hat_star: np.ndarray,
@@ -220,22 +245,10 @@ def servo_batch(
     ``hold_to_end`` and ``decide_steps`` (B,) are the outcome rule's
     (:class:`controllers.outcome.OutcomeRule`); without ``decide_steps`` each run's N comes
     from its prediction at s*."""
-    choice = InteractionChoice.parse(choice)
-    lam, dt = as_real_number(lam, "gain λ"), as_real_number(dt, "period Δt")
-    if not (np.isfinite(lam) and lam > 0 and np.isfinite(dt) and dt > 0):
-        raise InvalidInputError(f"λ and Δt must be finite and > 0, got {lam}, {dt}")
-    noise_px = as_real_number(noise_px, "pixel noise σ")
-    if not (np.isfinite(noise_px) and noise_px >= 0):
-        raise InvalidInputError(f"pixel noise σ must be finite and ≥ 0, got {noise_px}")
-    check_every = as_integer(check_every, "check_every", 1)
-    width, height = as_integer(width, "image width", 1), as_integer(height, "image height", 1)
-    for name, k in (("intrinsics", intrinsics), ("intrinsics_hat", intrinsics_hat)):
-        if not isinstance(k, Intrinsics) and not (name == "intrinsics_hat" and k is None):
-            raise InvalidInputError(f"{name} must be a controllers.camera.Intrinsics, got {k!r}")
-    if not isinstance(criteria, OutcomeCriteria):
-        raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {criteria!r}")
-    if noise_px > 0 and seeds is None:
-        raise InvalidInputError("pixel noise needs per-run seeds")
+    choice, lam, dt, noise_px, check_every, width, height = checked_settings(
+        choice, lam, dt, noise_px, check_every, width, height, intrinsics, intrinsics_hat,
+        criteria, seeds,
+    )  # fmt: skip
     X, zh, T, ratio, seeds = batched_inputs(points, z_hat_star, T0, depth_ratio, seeds)
     B, n = X.shape[:2]
     K = intrinsics.K

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.batch import BatchResult, batched_inputs
+from controllers.batch import BatchResult, batched_inputs, checked_settings
 from controllers.camera import (
     Intrinsics,
     normalizing_map,
@@ -35,9 +35,7 @@ from controllers.camera import (
 from controllers.errors import InvalidInputError
 from controllers.ibvs import InteractionChoice
 from controllers.interaction import (
-    as_integer,
     as_integers,
-    as_real_number,
     interaction_matrix,
     pseudo_inverse,
 )
@@ -882,22 +880,10 @@ def _prepare(
     intrinsics_hat, depth_ratio, noise_px, seeds, check_every, hold_to_end, decide_steps,
 ) -> _Problem:  # fmt: skip
     """servo_batch's validation and set-up (the same calls, so the same errors)."""
-    choice = InteractionChoice.parse(choice)
-    lam, dt = as_real_number(lam, "gain λ"), as_real_number(dt, "period Δt")
-    if not (np.isfinite(lam) and lam > 0 and np.isfinite(dt) and dt > 0):
-        raise InvalidInputError(f"λ and Δt must be finite and > 0, got {lam}, {dt}")
-    noise_px = as_real_number(noise_px, "pixel noise σ")
-    if not (np.isfinite(noise_px) and noise_px >= 0):
-        raise InvalidInputError(f"pixel noise σ must be finite and ≥ 0, got {noise_px}")
-    check_every = as_integer(check_every, "check_every", 1)
-    width, height = as_integer(width, "image width", 1), as_integer(height, "image height", 1)
-    for name, k in (("intrinsics", intrinsics), ("intrinsics_hat", intrinsics_hat)):
-        if not isinstance(k, Intrinsics) and not (name == "intrinsics_hat" and k is None):
-            raise InvalidInputError(f"{name} must be a controllers.camera.Intrinsics, got {k!r}")
-    if not isinstance(criteria, OutcomeCriteria):
-        raise InvalidInputError(f"criteria must be an OutcomeCriteria, got {criteria!r}")
-    if noise_px > 0 and seeds is None:
-        raise InvalidInputError("pixel noise needs per-run seeds")
+    choice, lam, dt, noise_px, check_every, width, height = checked_settings(
+        choice, lam, dt, noise_px, check_every, width, height, intrinsics, intrinsics_hat,
+        criteria, seeds,
+    )  # fmt: skip
     if not isinstance(hold_to_end, bool | np.bool_):
         raise InvalidInputError(f"hold_to_end must be True or False, got {hold_to_end!r}")
     X, zh, T, ratio, seeds = batched_inputs(points, z_hat_star, T0, depth_ratio, seeds)
